@@ -1,0 +1,1 @@
+"""MJX environments: the humanoid model builder and the tracking environment."""

@@ -1,0 +1,114 @@
+"""The ``humanx`` command line: one entry point, argparse sub-commands.
+
+Each sub-command's work lives in its own module, imported only when that command runs, so
+``humanx --help`` is instant and a command never pays for another's imports.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+
+def _lazy(target: str):
+    """``module:function`` resolved at call time."""
+
+    def run(args):
+        mod, fn = target.split(":")
+        return getattr(importlib.import_module(mod), fn)(args)
+
+    return run
+
+
+def _config_args(p: argparse.ArgumentParser):
+    p.add_argument("--config", default="default", help="preset name in configs/ or a YAML path")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config value, e.g. --set planner_train.batch=32 (repeatable)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="humanx", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    # humanx data ...
+    data = sub.add_parser("data", help="datasets: synthesise, convert, check")
+    dsub = data.add_subparsers(dest="data_command", required=True)
+    p = dsub.add_parser("synth", help="write the built-in procedural two-person dataset")
+    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--n", type=int, default=600, help="number of clips")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_synth"))
+    p = dsub.add_parser("convert", help="convert a motion file (BVH, InterHuman, Inter-X, npz) to npz")
+    p.add_argument("src")
+    p.add_argument("--out", required=True)
+    p.add_argument("--format", default=None,
+                   help="bvh | interhuman | interx-h5 | interx-skeleton | interx-smplx | npz (default: guess)")
+    p.add_argument("--fps", type=float, default=None, help="source frame rate (overrides the header)")
+    p.add_argument("--smplx-model", default=None, help="SMPL-X model folder (raw Inter-X only)")
+    p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_convert"))
+    p = dsub.add_parser("check", help="report frames, fps, height, floor, skating, round-trip error")
+    p.add_argument("path", help="a motion file or a folder of them")
+    p.add_argument("--format", default=None)
+    p.add_argument("--fps", type=float, default=None)
+    p.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_check"))
+
+    # humanx bench ...
+    bench = sub.add_parser("bench", help="benchmarks (results go to benchmarks/NOTES.md by hand)")
+    bsub = bench.add_subparsers(dest="bench_command", required=True)
+    p = bsub.add_parser("data", help="featurise a synthetic set of InterHuman's size")
+    p.add_argument("--frames", type=int, default=1_700_000)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_lazy("humanx_jax.bench:bench_data"))
+    p = bsub.add_parser("planner", help="planner window latency and throughput")
+    _config_args(p)
+    p.add_argument("--batch", type=int, nargs="*", default=[1, 1024])
+    p.add_argument("--dtype", default=None, help="float32 | bfloat16 (default: the config's)")
+    p.add_argument("--repeats", type=int, default=50)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_lazy("humanx_jax.bench:bench_planner"))
+
+    # humanx train ...
+    train = sub.add_parser("train", help="training")
+    tsub = train.add_subparsers(dest="train_command", required=True)
+    p = tsub.add_parser("planner", help="scheduled training of the interaction diffusion planner")
+    _config_args(p)
+    p.add_argument("--out", default=None, help="run folder (default: the config's out_dir)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop (with a checkpoint) after this wall time; for chunked runs")
+    p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
+    p.set_defaults(func=_lazy("train.planner:cmd_train_planner"))
+
+    # humanx react
+    p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
+    _config_args(p)
+    p.add_argument("--actor", required=True, help="actor motion file (BVH, npz, ...)")
+    p.add_argument("--out", required=True, help="output npz (actor + reactor)")
+    p.add_argument("--text", default=None, help="text prompt (default: none)")
+    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
+    p.add_argument("--video", default=None, help="also write an mp4")
+    p.add_argument("--fps", type=float, default=None, help="source frame rate override")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=None, help="only the first N frames (30 fps)")
+    p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        rc = args.func(args)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+    except (FileNotFoundError, ValueError) as e:
+        # Bad input is reported as one clear line, not a traceback.
+        print(f"humanx: error: {e}", file=sys.stderr)
+        return 2
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

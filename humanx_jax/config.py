@@ -1,0 +1,168 @@
+"""The project's one config system: nested frozen dataclasses, filled from YAML presets.
+
+``load_config("default")`` reads ``configs/default.yaml``; a path to any YAML file works too.
+A preset may name ``base: other`` to start from another preset. ``overrides`` are
+``"section.key=value"`` strings (values parsed as YAML), as the CLI's ``--set`` passes them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+
+
+@dataclasses.dataclass(frozen=True)
+class RepresentationConfig:
+    history: int = 20          # h
+    future: int = 40           # k
+    contact_threshold: float = 0.2   # m, interaction field I
+    foot_height: tuple[float, float] = (0.12, 0.06)  # ankle, foot joint height for contact (m)
+    foot_speed: float = 0.5    # m/s below which a low foot is in contact
+    canonical: bool = True     # False: ablation without reactor-centric canonicalisation
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    dataset: str = "synthetic"   # synthetic | interhuman | interx | npz
+    path: str = ""               # dataset root (not used for synthetic)
+    synthetic_n: int = 600       # clips generated for the built-in set
+    synthetic_seed: int = 0
+    cache_dir: str = "runs/data"
+
+
+@dataclasses.dataclass(frozen=True)
+class DenoiserConfig:
+    layers: int = 4
+    hidden: int = 256
+    heads: int = 4
+    mlp_ratio: float = 4.0
+    dropout: float = 0.0
+    text_dim: int = 384
+    dtype: str = "float32"       # compute dtype: float32 | bfloat16
+
+
+@dataclasses.dataclass(frozen=True)
+class DiffusionConfig:
+    steps: int = 8               # T
+    guidance: float = 5.0        # w
+    text_drop: float = 0.15      # classifier-free guidance mask rate in training
+    beta_schedule: str = "cosine"
+
+
+@dataclasses.dataclass(frozen=True)
+class LossConfig:
+    foot: float = 0.2
+    inter: float = 0.5
+    prefix: float = 0.1
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerTrainConfig:
+    batch: int = 64
+    lr: float = 2e-4
+    weight_decay: float = 0.01
+    warmup: int = 500
+    grad_clip: float = 1.0
+    ema: float = 0.999
+    windows: int = 3             # N consecutive windows (Algorithm 2)
+    phase_steps: tuple[int, int, int] = (4000, 3000, 3000)  # supervised, mixed, rollout
+    log_every: int = 50
+    val_every: int = 1000
+    ckpt_every: int = 1000
+    seed: int = 0
+    out_dir: str = "runs/planner"
+
+
+@dataclasses.dataclass(frozen=True)
+class TextConfig:
+    encoder: str = "minilm"      # minilm (offline default) | a local HF folder | a hub name
+    max_length: int = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    name: str = "default"
+    representation: RepresentationConfig = RepresentationConfig()
+    data: DataConfig = DataConfig()
+    denoiser: DenoiserConfig = DenoiserConfig()
+    diffusion: DiffusionConfig = DiffusionConfig()
+    loss: LossConfig = LossConfig()
+    planner_train: PlannerTrainConfig = PlannerTrainConfig()
+    text: TextConfig = TextConfig()
+
+
+def _build(cls, values: dict[str, Any], where: str):
+    if not isinstance(values, dict):
+        raise ValueError(f"config {where}: expected a mapping, got {values!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, val in values.items():
+        if key not in fields:
+            raise ValueError(f"config {where}: unknown key {key!r} (known: {sorted(fields)})")
+        default = getattr(cls(), key)
+        if dataclasses.is_dataclass(default):
+            kwargs[key] = _build(type(default), val, f"{where}.{key}")
+        elif isinstance(default, tuple):
+            kwargs[key] = tuple(val)
+        elif isinstance(default, bool):
+            kwargs[key] = bool(val)
+        elif isinstance(default, float):
+            kwargs[key] = float(val)
+        elif isinstance(default, int):
+            kwargs[key] = int(val)
+        else:
+            kwargs[key] = val
+    return cls(**kwargs)
+
+
+def _merge(base: dict, over: dict) -> dict:
+    out = dict(base)
+    for k, v in over.items():
+        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def _read_preset(name_or_path: str, seen=()) -> dict:
+    p = Path(name_or_path)
+    if not p.suffix:
+        p = CONFIG_DIR / f"{name_or_path}.yaml"
+    if not p.exists():
+        known = sorted(x.stem for x in CONFIG_DIR.glob("*.yaml"))
+        raise FileNotFoundError(f"config {name_or_path!r} not found ({p}); presets: {known}")
+    raw = yaml.safe_load(p.read_text()) or {}
+    base = raw.pop("base", None)
+    if base:
+        if base in seen:
+            raise ValueError(f"config {p}: circular base {base!r}")
+        raw = _merge(_read_preset(base, (*seen, base)), raw)
+    raw.setdefault("name", p.stem)
+    return raw
+
+
+def load_config(name_or_path: str = "default", overrides: list[str] | None = None) -> Config:
+    """Config from a preset name (``configs/NAME.yaml``) or a YAML path, plus ``a.b=value`` overrides."""
+    raw = _read_preset(name_or_path)
+    for item in overrides or []:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} must look like section.key=value")
+        key, val = item.split("=", 1)
+        node = raw
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = yaml.safe_load(val)
+    return _build(Config, raw, name_or_path)
+
+
+def to_dict(cfg) -> dict:
+    """Plain nested dict (for checkpoints and reports)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(values: dict) -> Config:
+    return _build(Config, values, "dict")

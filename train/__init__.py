@@ -1,0 +1,1 @@
+"""Training loops: planner (scheduled training), tracker (Brax PPO), evaluator."""
