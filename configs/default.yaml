@@ -1,5 +1,8 @@
-# Small, fast planner for the built-in data and live CPU use (see benchmarks/NOTES.md for why).
+# Small, fast planner for the built-in data and live CPU use. 4 layers x 256 hidden, MLP ratio 2:
+# 4.3M parameters, 57 ms per guided 8-step window at batch 1 on the 2-core CPU (the paper size
+# takes 328 ms there); see benchmarks/NOTES.md.
 denoiser:
   layers: 4
   hidden: 256
   heads: 4
+  mlp_ratio: 2.0
