@@ -1,0 +1,129 @@
+"""Joint positions -> local joint rotations (HumanML3D-style inverse kinematics).
+
+The rotations live in the rest-pose frame of :mod:`humanx_jax.skeleton` (identity everywhere is
+the T-pose of ``REST_POSITIONS``; a canonical body faces +X, left +Y, up +Z) and are local:
+joint 0 is the global root orientation, every other joint is relative to its parent's global
+rotation -- exactly what :func:`humanx_jax.skeleton.forward_kinematics` consumes.
+
+How each joint is solved (parents first, a static loop over the 22-joint tree; every operation is
+vectorised over the leading axes, so it runs under ``jit``/``vmap`` with no loop over frames):
+
+* **pelvis** (children L_hip, R_hip, spine1): a two-vector alignment. The primary vector is the
+  hip axis ``L_hip - R_hip`` (matched exactly), the secondary the "up" vector from the hip midpoint
+  to spine1 (matched in the plane it spans with the primary). Both vectors are rigid with the
+  pelvis in forward kinematics, so the root is recovered exactly for FK-generated motion.
+  (``skeleton.heading_direction`` also mixes in the shoulders, which move with the spine; they
+  are not rigid with the pelvis, so they are not used for the root *rotation*. Heading for the
+  representation still comes from ``skeleton.heading_yaw``.)
+* **spine3** (children neck, L_collar, R_collar): the same, with the collar axis
+  ``L_collar - R_collar`` as primary and collar midpoint -> neck as secondary.
+* **single-child joints**: the shortest-arc rotation (``rotations.quat_between``) taking the rest
+  direction of the child's bone onto the observed direction, expressed in the parent's frame. This
+  fixes no twist about the bone (twist is not observable from positions); it is zero twist
+  relative to the parent.
+* **leaf joints** (L_foot, R_foot, head, L_wrist, R_wrist): identity.
+
+FK of the result with ``skeleton.offsets_from_joints(joints)`` reproduces the input positions
+exactly when the input's multi-child joints keep the rest geometry (any FK-generated motion);
+on real captures the residual comes only from the pelvis / spine3 children not matching the rest
+pose's bone directions (see tests/test_ik.py for measured numbers).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from humanx_jax import rotations as R
+from humanx_jax.skeleton import NUM_JOINTS, PARENTS, REST_POSITIONS
+
+CHILDREN: tuple[tuple[int, ...], ...] = tuple(
+    tuple(c for c in range(NUM_JOINTS) if PARENTS[c] == j) for j in range(NUM_JOINTS))
+LEAVES: tuple[int, ...] = tuple(j for j in range(NUM_JOINTS) if not CHILDREN[j])
+
+# (primary a, secondary b) vectors of the two multi-child joints, each as (plus, minus) pairs of
+# joint-index tuples whose mean is taken: vector = mean(plus) - mean(minus).
+_PELVIS_VECTORS = (((1,), (2,)), ((3,), (1, 2)))     # hips axis; hip midpoint -> spine1
+_SPINE3_VECTORS = (((13,), (14,)), ((12,), (13, 14)))  # collar axis; collar midpoint -> neck
+
+
+def _vec(joints, spec):
+    plus, minus = spec
+    a = sum(joints[..., i, :] for i in plus) / len(plus)
+    b = sum(joints[..., i, :] for i in minus) / len(minus)
+    return a - b
+
+
+def _frame(a, b):
+    """Orthonormal frame (columns e1, e2, e3) with e1 along a, e2 in the (a, b) plane.
+
+    a, b: (..., 3) -> (..., 3, 3).
+    """
+    e1 = a / jnp.maximum(jnp.linalg.norm(a, axis=-1, keepdims=True), 1e-8)
+    b = b - jnp.sum(b * e1, axis=-1, keepdims=True) * e1
+    e2 = b / jnp.maximum(jnp.linalg.norm(b, axis=-1, keepdims=True), 1e-8)
+    e3 = jnp.cross(e1, e2)
+    return jnp.stack([e1, e2, e3], axis=-1)
+
+
+def two_vector_rotation(a_from, b_from, a_to, b_to):
+    """Rotation taking direction a_from exactly onto a_to and b_from into the (a_to, b_to) plane.
+
+    All (..., 3) (broadcastable) -> quaternion (..., 4).
+    """
+    f_from = _frame(a_from, b_from)
+    f_to = _frame(a_to, b_to)
+    return R.matrix_to_quat(f_to @ jnp.swapaxes(f_from, -1, -2))
+
+
+def _rest_vec(spec):
+    return jnp.asarray(_vec(jnp.asarray(REST_POSITIONS), spec))
+
+
+def root_rotation(joints):
+    """Global root (pelvis) orientation from positions. joints: (..., 22, 3) -> (..., 4).
+
+    Two-vector alignment of the hip axis and the hip-midpoint -> spine1 vector with the rest pose.
+    """
+    j = jnp.asarray(joints, jnp.float32)
+    return two_vector_rotation(_rest_vec(_PELVIS_VECTORS[0]), _rest_vec(_PELVIS_VECTORS[1]),
+                               _vec(j, _PELVIS_VECTORS[0]), _vec(j, _PELVIS_VECTORS[1]))
+
+
+def rotations_from_positions(joints):
+    """Local joint rotations whose forward kinematics reproduces ``joints``.
+
+    joints: (..., 22, 3) positions (any leading axes, e.g. (T, 22, 3) or (B, T, 22, 3)), Z up.
+    Returns (..., 22, 4) float32 ``(w, x, y, z)`` quaternions: joint 0 global, others relative to
+    the parent's global rotation, in the rest-pose frame of :mod:`humanx_jax.skeleton`.
+    Pure ``jax.numpy``; jit- and vmap-compatible.
+    """
+    j = jnp.asarray(joints, jnp.float32)
+    if j.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"rotations_from_positions: joints must be (..., 22, 3), got {j.shape}")
+    rest = np.asarray(REST_POSITIONS, np.float32)
+    batch = j.shape[:-2]
+    ident = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32), (*batch, 4))
+    local: list = [None] * NUM_JOINTS
+    glob: list = [None] * NUM_JOINTS
+    local[0] = glob[0] = root_rotation(j)
+    for k in range(1, NUM_JOINTS):  # parents come first in PARENTS order
+        p = PARENTS[k]
+        kids = CHILDREN[k]
+        if len(kids) == 0:
+            loc = ident
+        elif len(kids) == 1:
+            c = kids[0]
+            rest_dir = jnp.asarray(rest[c] - rest[k])
+            obs = j[..., c, :] - j[..., k, :]
+            obs_local = R.quat_rotate(R.quat_conj(glob[p]), obs)
+            loc = R.quat_between(jnp.broadcast_to(rest_dir, obs_local.shape), obs_local)
+        else:
+            if k != 9:
+                raise AssertionError(f"unexpected multi-child joint {k}")
+            g = two_vector_rotation(_rest_vec(_SPINE3_VECTORS[0]), _rest_vec(_SPINE3_VECTORS[1]),
+                                    _vec(j, _SPINE3_VECTORS[0]), _vec(j, _SPINE3_VECTORS[1]))
+            loc = R.quat_normalize(R.quat_mul(R.quat_conj(glob[p]), g))
+        local[k] = loc
+        glob[k] = R.quat_mul(glob[p], loc)
+    return jnp.stack(local, axis=-2)
