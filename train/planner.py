@@ -1,0 +1,456 @@
+"""Scheduled training of the interaction diffusion planner (paper Algorithm 2).
+
+Each training iteration is one interaction window. Iterations come in groups of N consecutive
+windows of one sampled span (h + N*k frames); the window-i history is either the ground truth or
+the model's own full-sampling rollout of window i-1 (recovered, then re-canonicalised with the
+next window), chosen per sample with the schedule probability:
+
+* phase 1 (``phase_steps[0]`` iterations): ground-truth history only;
+* phase 2 (``phase_steps[1]``): the rollout probability rises linearly from 0 to 1;
+* phase 3 (``phase_steps[2]``): rollout history only.
+
+One jit-compiled function runs a whole group (``lax.scan`` over the N windows, an AdamW update
+per window as in Algorithm 2). Checkpoints (Orbax; params, EMA, optimiser state, step, RNG,
+data statistics, config) are written every ``ckpt_every`` iterations and on interruption.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import signal
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+from flax import serialization
+from tqdm.auto import tqdm
+
+from humanx_jax import checkpoint as ckpt
+from humanx_jax import representation as rep
+from humanx_jax.config import Config, load_config, to_dict
+from humanx_jax.data import ik
+from humanx_jax.planner import diffusion
+from humanx_jax.planner.losses import planner_loss
+from humanx_jax.planner.model import Planner, denormalise, normalise
+
+CKPT_VERSION = 1
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def load_clips(cfg: Config, data_dir=None):
+    """(train, val) lists of Interactions from a `humanx data synth` folder, a dataset root, or
+    the built-in generator."""
+    from humanx_jax.data import synth
+    from humanx_jax.motion import load_npz
+
+    if data_dir is not None:
+        root = Path(data_dir)
+        index_file = root / "index.json"
+        if not index_file.exists():
+            raise FileNotFoundError(f"{root}: no index.json (write one with `humanx data synth`)")
+        index = json.loads(index_file.read_text())
+        clips = index["clips"] if isinstance(index, dict) else index
+        train, val = [], []
+        for item in clips:
+            inter = load_npz(root / "clips" / f"{item['name']}.npz")
+            (train if item["split"] == "train" else val if item["split"] == "val" else []).append(inter)
+        return train, val
+    if cfg.data.dataset != "synthetic":
+        raise ValueError(f"dataset {cfg.data.dataset!r}: pass --data with the converted folder")
+    clips = synth.generate_dataset(cfg.data.synthetic_n, cfg.data.synthetic_seed)
+    train = [c for c in clips if synth.split_of(c) == "train"]
+    val = [c for c in clips if synth.split_of(c) == "val"]
+    return train, val
+
+
+class SpanData:
+    """Host-side clip arrays and a deterministic span sampler.
+
+    Spans are ``length`` consecutive frames of one clip (clips shorter than that are skipped).
+    ``batch(step)`` depends only on (seed, step), so a resumed run sees the same stream.
+    """
+
+    def __init__(self, clips, length: int, text_index, seed: int):
+        self.length = length
+        self.clips = [c for c in clips if c.num_frames >= length]
+        if not self.clips:
+            raise ValueError(f"no clip has the {length} frames a training span needs")
+        self.reactor = [c.reactor.joints for c in self.clips]
+        self.actor = [c.actor.joints for c in self.clips]
+        self.texts = [[text_index[t] for t in c.text] for c in self.clips]
+        self.seed = seed
+
+    def batch(self, step: int, size: int):
+        rng = np.random.default_rng([self.seed, step])
+        ci = rng.integers(0, len(self.clips), size)
+        r = np.empty((size, self.length, 22, 3), np.float32)
+        a = np.empty_like(r)
+        text = np.zeros(size, np.int64)
+        for b, c in enumerate(ci):
+            start = rng.integers(0, self.reactor[c].shape[0] - self.length + 1)
+            r[b] = self.reactor[c][start:start + self.length]
+            a[b] = self.actor[c][start:start + self.length]
+            ids = self.texts[c]
+            text[b] = ids[rng.integers(0, len(ids))] if ids else -1
+        return r, a, text
+
+
+def embed_texts(clips, encoder_name: str, max_length: int):
+    """Unique texts of all clips -> ({text: row}, (U+1, E) table whose last row is "no text")."""
+    from humanx_jax.text import TextEncoder
+
+    enc = TextEncoder.load(encoder_name, max_length=max_length)
+    uniq = sorted({t for c in clips for t in c.text if t})
+    emb = enc.encode(uniq) if uniq else np.zeros((0, enc.dim), np.float32)
+    table = np.concatenate([emb, np.zeros((1, enc.dim), np.float32)])
+    return {t: i for i, t in enumerate(uniq)}, table.astype(np.float32), enc
+
+
+# ----------------------------------------------------------------------------- statistics
+
+
+def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: int = 0):
+    """Per-feature mean/std over ground-truth windows of h+k frames (group-pooled std)."""
+    from humanx_jax.data.windows import compute_stats as pooled
+
+    win = planner.h + planner.k
+    feat = jax.jit(lambda r, a: planner.featurise(r, a)[0])
+    zs = []
+    for i in range(max(1, windows // 256)):
+        r, a, _ = data.batch(10_000_000 + seed * 1000 + i, 256)
+        zs.append(np.asarray(feat(r[:, :win], a[:, :win])))
+    return pooled(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
+
+
+# ----------------------------------------------------------------------------- training step
+
+
+def gt_probability(it, phases):
+    """Probability of using the ground-truth history at iteration ``it`` (Algorithm 2)."""
+    p1, p2, _ = phases
+    it = jnp.asarray(it, jnp.float32)
+    mixed = 1.0 - (it - p1) / max(p2, 1)
+    return jnp.clip(jnp.where(it < p1, 1.0, mixed), 0.0, 1.0)
+
+
+def make_optimizer(cfg: Config):
+    tc = cfg.planner_train
+    total = max(sum(tc.phase_steps), tc.warmup + 1)
+    lr = optax.warmup_cosine_decay_schedule(0.0, tc.lr, tc.warmup, total, end_value=tc.lr * 0.1)
+    return optax.chain(optax.clip_by_global_norm(tc.grad_clip),
+                       optax.adamw(lr, weight_decay=tc.weight_decay))
+
+
+def make_group_step(planner: Planner, tx, cfg: Config):
+    """jit-compiled step over one span of N windows; ``rollout`` is static (phase 1 skips it)."""
+    h, k = planner.h, planner.k
+    n_win = cfg.planner_train.windows
+    steps = cfg.diffusion.steps
+    rcfg, lcfg = cfg.representation, cfg.loss
+    sched = planner.schedule
+    ema_decay = cfg.planner_train.ema
+    phases = cfg.planner_train.phase_steps
+
+    def window_loss(params, hist_n, target_n, text, mask, t, noise, stats):
+        z_t = diffusion.q_sample(sched, target_n, t, noise)
+        pred = planner.apply(params, z_t, hist_n, t, text, mask)
+        return planner_loss(pred, target_n, hist_n, stats, lcfg, rcfg)
+
+    def group(train_state, stats, reactor, actor, text, has_text, rng, rollout: bool):
+        """reactor, actor: (B, h+N*k, 22, 3); text: (B, E); has_text: (B,)."""
+        rot = ik.rotations_from_positions(reactor)
+        b = reactor.shape[0]
+
+        def body(carry, i):
+            params, ema, opt_state, it, hist_r, hist_q, rng = carry
+            start = i * k
+            a_win = jax.lax.dynamic_slice_in_dim(actor, start, h + k, axis=1)
+            r_fut = jax.lax.dynamic_slice_in_dim(reactor, start + h, k, axis=1)
+            q_fut = jax.lax.dynamic_slice_in_dim(rot, start + h, k, axis=1)
+            r_win = jnp.concatenate([hist_r, r_fut], axis=1)
+            q_win = jnp.concatenate([hist_q, q_fut], axis=1)
+            z, tr = rep.canonicalise(r_win, a_win, q_win, rcfg)
+            zn = normalise(z, stats)
+            hist_n, target_n = zn[:, :h], zn[:, h:]
+            rng, kt, kn, km, ks, ku = jax.random.split(rng, 6)
+            t = jax.random.randint(kt, (b,), 0, steps)
+            noise = jax.random.normal(kn, target_n.shape)
+            mask = has_text * (jax.random.uniform(km, (b,)) >= cfg.diffusion.text_drop)
+            (loss, terms), grads = jax.value_and_grad(window_loss, has_aux=True)(
+                params, hist_n, target_n, text, mask, t, noise, stats)
+            updates, opt_state = tx.update(grads, opt_state, params)
+            params = optax.apply_updates(params, updates)
+            ema = jax.tree_util.tree_map(lambda e, p: ema_decay * e + (1 - ema_decay) * p, ema,
+                                         params)
+            it = it + 1
+            next_r, next_q = r_win[:, -h:], q_win[:, -h:]
+            if rollout:
+                def roll(_):
+                    fut_n = planner.sample_normalised(jax.lax.stop_gradient(params), hist_n,
+                                                      text, has_text, ks)
+                    z_full = jnp.concatenate([z[:, :h], denormalise(fut_n, stats)], axis=1)
+                    r_pred, _, q_pred = rep.recover(z_full, tr, cfg=rcfg)
+                    use = jax.random.uniform(ku, (b,)) >= gt_probability(it, phases)
+                    sel = lambda x, y: jnp.where(use[:, None, None, None], x, y)  # noqa: E731
+                    return sel(r_pred[:, -h:], next_r), sel(q_pred[:, -h:], next_q), use.mean()
+
+                def keep(_):
+                    return next_r, next_q, jnp.float32(0.0)
+
+                next_r, next_q, frac = jax.lax.cond(i < n_win - 1, roll, keep, None)
+            else:
+                frac = jnp.float32(0.0)
+            out = dict(terms, loss=loss, rollout_frac=frac)
+            return (params, ema, opt_state, it, next_r, next_q, rng), out
+
+        params, ema, opt_state, it = (train_state["params"], train_state["ema"],
+                                      train_state["opt_state"], train_state["step"])
+        carry = (params, ema, opt_state, it, reactor[:, :h], rot[:, :h], rng)
+        carry, outs = jax.lax.scan(body, carry, jnp.arange(n_win))
+        params, ema, opt_state, it, _, _, _ = carry
+        new_state = {"params": params, "ema": ema, "opt_state": opt_state, "step": it}
+        return new_state, jax.tree_util.tree_map(jnp.mean, outs)
+
+    return jax.jit(group, static_argnames="rollout")
+
+
+def make_eval_fn(planner: Planner, cfg: Config):
+    """Validation: losses with ground-truth history and the sampled window's joint error."""
+    h, k = planner.h, planner.k
+    rcfg = cfg.representation
+
+    def evaluate(params, stats, reactor, actor, text, has_text, rng):
+        z, tr = rep.canonicalise(reactor[:, :h + k], actor[:, :h + k], None, rcfg)
+        zn = normalise(z, stats)
+        hist_n, target_n = zn[:, :h], zn[:, h:]
+        b = reactor.shape[0]
+        kt, kn, ks = jax.random.split(rng, 3)
+        t = jax.random.randint(kt, (b,), 0, cfg.diffusion.steps)
+        z_t = diffusion.q_sample(planner.schedule, target_n, t, jax.random.normal(kn, target_n.shape))
+        pred = planner.apply(params, z_t, hist_n, t, text, has_text)
+        loss, terms = planner_loss(pred, target_n, hist_n, stats, cfg.loss, rcfg)
+        fut_n = planner.sample_normalised(params, hist_n, text, has_text, ks)
+        z_full = jnp.concatenate([z[:, :h], denormalise(fut_n, stats)], axis=1)
+        r_pred, a_pred = rep.recover_joints(z_full, tr, cfg=rcfg)
+        mpjpe = jnp.mean(jnp.linalg.norm(r_pred[:, h:] - reactor[:, h:h + k], axis=-1))
+        actor_err = jnp.mean(jnp.linalg.norm(a_pred[:, h:] - actor[:, h:h + k], axis=-1))
+        return dict(terms, loss=loss, sample_mpjpe_mm=mpjpe * 1000, actor_pred_mm=actor_err * 1000)
+
+    return jax.jit(evaluate)
+
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+def _pack(train_state, rng, stats):
+    return {"params": train_state["params"], "ema": train_state["ema"],
+            "opt_state": serialization.to_state_dict(train_state["opt_state"]),
+            "step": np.int64(train_state["step"]), "rng": np.asarray(jax.random.key_data(rng))
+            if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key) else np.asarray(rng),
+            "stats": {"mean": np.asarray(stats["mean"]), "std": np.asarray(stats["std"])}}
+
+
+def _meta(cfg: Config, encoder_name: str, text_dim: int, extra=None):
+    meta = {"version": CKPT_VERSION, "kind": "planner", "config": to_dict(cfg),
+            "feature_dim": rep.FEATURE_DIM, "text_encoder": encoder_name, "text_dim": text_dim}
+    meta.update(extra or {})
+    return meta
+
+
+def load_planner(directory, step=None, use_ema: bool = True):
+    """(planner, params, stats, meta) from a planner checkpoint folder (training or shipped)."""
+    from humanx_jax.config import from_dict
+
+    meta = ckpt.read_meta(directory, step)
+    if meta.get("kind") != "planner":
+        raise ckpt.CheckpointError(f"{directory}: not a planner checkpoint (kind={meta.get('kind')})")
+    if meta.get("feature_dim") != rep.FEATURE_DIM:
+        raise ckpt.CheckpointError(
+            f"{directory}: feature size {meta.get('feature_dim')} does not match this code's "
+            f"{rep.FEATURE_DIM}")
+    cfg = from_dict(meta["config"])
+    planner = Planner(cfg)
+    state, meta, _ = ckpt.restore(directory, step=step)
+    params = state["ema"] if use_ema and "ema" in state else state["params"]
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    stats = {k: jnp.asarray(v, jnp.float32) for k, v in state["stats"].items()}
+    return planner, params, stats, meta
+
+
+def export_planner(src_dir, dst_dir, dtype=jnp.bfloat16):
+    """Write an inference-only copy (EMA params cast to ``dtype``, stats, config) for shipping."""
+    state, meta, step = ckpt.restore(src_dir)
+    small = {"ema": jax.tree_util.tree_map(lambda x: np.asarray(x).astype(dtype), state["ema"]),
+             "stats": state["stats"]}
+    meta = dict(meta, exported_from_step=int(step), dtype=str(np.dtype(dtype)))
+    return ckpt.save(dst_dir, int(step), small, meta, max_to_keep=1)
+
+
+# ----------------------------------------------------------------------------- the loop
+
+
+def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False,
+                  max_seconds: float | None = None, progress: bool = True) -> dict:
+    """Run (or continue) scheduled training. Returns a summary dict (last metrics, step, paths)."""
+    tc = cfg.planner_train
+    out = Path(out_dir or tc.out_dir)
+    ckpt_dir = out / "checkpoints"
+    planner = Planner(cfg)
+    h, k, n_win = planner.h, planner.k, tc.windows
+    total = sum(tc.phase_steps)
+
+    if not resume and ckpt.latest_step(ckpt_dir) is not None:
+        raise FileExistsError(f"{ckpt_dir} already holds checkpoints: pass --resume to continue "
+                              f"or choose another --out")
+    train_clips, val_clips = load_clips(cfg, data_dir)
+    text_index, text_table, enc = embed_texts(train_clips + val_clips, cfg.text.encoder,
+                                              cfg.text.max_length)
+    if text_table.shape[1] != cfg.denoiser.text_dim:
+        raise ValueError(f"text encoder gives {text_table.shape[1]}-dim embeddings but "
+                         f"denoiser.text_dim is {cfg.denoiser.text_dim}")
+    span = h + n_win * k
+    data = SpanData(train_clips, span, text_index, tc.seed)
+    val_data = SpanData(val_clips or train_clips, span, text_index, tc.seed + 1)
+
+    tx = make_optimizer(cfg)
+    rng = jax.random.PRNGKey(tc.seed)
+    params = planner.init(rng)
+    train_state = {"params": params, "ema": params, "opt_state": tx.init(params),
+                   "step": jnp.int32(0)}
+    if resume and ckpt.latest_step(ckpt_dir) is not None:
+        stats0 = {"mean": np.zeros(rep.FEATURE_DIM, np.float32),
+                  "std": np.ones(rep.FEATURE_DIM, np.float32)}
+        template = _pack(train_state, rng, stats0)
+        state, meta, step = ckpt.restore(ckpt_dir, target=template)
+        if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
+            raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint was trained with another "
+                                       f"denoiser config: {meta.get('config', {}).get('denoiser')}")
+        train_state = {"params": state["params"], "ema": state["ema"],
+                       "opt_state": serialization.from_state_dict(train_state["opt_state"],
+                                                                  state["opt_state"]),
+                       "step": jnp.int32(state["step"])}
+        rng = jnp.asarray(state["rng"], jnp.uint32)
+        stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
+        print(f"resumed from {ckpt_dir} at iteration {int(state['step'])}")
+    else:
+        stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data, seed=tc.seed).items()}
+
+    group_step = make_group_step(planner, tx, cfg)
+    evaluate = make_eval_fn(planner, cfg)
+    text_table_j = jnp.asarray(text_table)
+    metrics_path = out / "metrics.jsonl"
+    out.mkdir(parents=True, exist_ok=True)
+    meta = _meta(cfg, enc.name if hasattr(enc, "name") else cfg.text.encoder, text_table.shape[1],
+                 {"span": span})
+
+    def texts(idx):
+        idx = np.where(idx < 0, len(text_table) - 1, idx)
+        return text_table_j[idx], jnp.asarray(idx != len(text_table) - 1, jnp.float32)
+
+    def save(step_):
+        ckpt.save(ckpt_dir, step_, _pack(train_state, rng, stats), meta)
+
+    stop = {"flag": False}
+
+    def on_term(signum, frame):  # noqa: ARG001
+        stop["flag"] = True
+
+    old = signal.signal(signal.SIGTERM, on_term)
+    start_step = int(train_state["step"])
+    t_start = time.time()
+    last = {}
+    bar = tqdm(total=total, initial=start_step, disable=not progress, desc="planner",
+               unit="it", dynamic_ncols=True)
+    try:
+        it = start_step
+        while it < total and not stop["flag"]:
+            r, a, tidx = data.batch(it, tc.batch)
+            text, has_text = texts(tidx)
+            rollout = (it + n_win) > tc.phase_steps[0]
+            rng, sk = jax.random.split(rng)
+            train_state, m = group_step(train_state, stats, r, a, text, has_text, sk,
+                                        rollout=rollout)
+            prev, it = it, int(train_state["step"])
+            bar.update(it - prev)
+            if it // tc.log_every != prev // tc.log_every or it >= total:
+                m = {k_: float(v) for k_, v in m.items()}
+                last = m
+                bar.set_postfix(loss=f"{m['loss']:.3f}", simple=f"{m['simple']:.3f}",
+                                foot=f"{m['foot']:.3f}", inter=f"{m['inter']:.4f}",
+                                prefix=f"{m['prefix']:.3f}", p_gt=f"{float(gt_probability(it, tc.phase_steps)):.2f}")
+                with open(metrics_path, "a") as f:
+                    f.write(json.dumps({"step": it, "split": "train", "time": time.time() - t_start,
+                                        **m}) + "\n")
+            if it // tc.val_every != prev // tc.val_every or it >= total:
+                vr, va, vt = val_data.batch(0, min(64, max(tc.batch, 8)))
+                vtext, vhas = texts(vt)
+                vm = {k_: float(v) for k_, v in evaluate(train_state["ema"], stats, vr, va, vtext,
+                                                          vhas, jax.random.PRNGKey(1)).items()}
+                last.update({f"val_{k_}": v for k_, v in vm.items()})
+                with open(metrics_path, "a") as f:
+                    f.write(json.dumps({"step": it, "split": "val", **vm}) + "\n")
+            if it // tc.ckpt_every != prev // tc.ckpt_every or it >= total:
+                save(it)
+            if max_seconds is not None and time.time() - t_start > max_seconds:
+                print(f"\nstopping after {time.time() - t_start:.0f} s (--max-seconds)")
+                break
+    except KeyboardInterrupt:
+        print("\ninterrupted: writing a checkpoint")
+        stop["flag"] = True
+    finally:
+        bar.close()
+        signal.signal(signal.SIGTERM, old)
+        if int(train_state["step"]) != (ckpt.latest_step(ckpt_dir) or 0):
+            save(int(train_state["step"]))
+    plot_curves(metrics_path, out / "training_curves.png")
+    return {"step": int(train_state["step"]), "total": total, "metrics": last,
+            "checkpoints": str(ckpt_dir), "seconds": time.time() - t_start,
+            "finished": int(train_state["step"]) >= total}
+
+
+def plot_curves(metrics_path, png_path):
+    """Training/validation curves from metrics.jsonl (last record per step wins)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not Path(metrics_path).exists():
+        return None
+    rows = [json.loads(x) for x in Path(metrics_path).read_text().splitlines() if x.strip()]
+    series = {}
+    for r in rows:
+        series.setdefault(r["split"], {})[r["step"]] = r
+    keys = ["loss", "simple", "foot", "inter", "prefix", "sample_mpjpe_mm"]
+    fig, axes = plt.subplots(2, 3, figsize=(12, 6))
+    for ax, key in zip(axes.ravel(), keys):
+        for split, by_step in series.items():
+            steps = sorted(s for s in by_step if key in by_step[s])
+            if steps:
+                ax.plot(steps, [by_step[s][key] for s in steps], label=split)
+        ax.set_title(key)
+        ax.set_xlabel("iteration")
+        if key != "sample_mpjpe_mm":
+            ax.set_yscale("log")
+        ax.legend()
+    fig.tight_layout()
+    fig.savefig(png_path, dpi=80)
+    plt.close(fig)
+    return png_path
+
+
+def cmd_train_planner(args):
+    cfg = load_config(args.config, args.set)
+    summary = train_planner(cfg, out_dir=args.out, data_dir=args.data, resume=args.resume,
+                            max_seconds=args.max_seconds)
+    m = summary["metrics"]
+    print(f"iteration {summary['step']}/{summary['total']} in {summary['seconds']:.0f} s; "
+          + ", ".join(f"{k}={v:.4g}" for k, v in sorted(m.items()) if not math.isnan(v)))
+    print(f"checkpoints: {summary['checkpoints']}")
+    return 0
