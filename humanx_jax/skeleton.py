@@ -152,3 +152,19 @@ def _rest_chain(idx):
 
 _REST_LEG = _rest_chain([(1, 4), (4, 7)])
 _REST_TORSO = _rest_chain([(0, 3), (3, 6), (6, 9), (9, 12), (12, 15)])
+
+
+def standing_pose(root_xy=(0.0, 0.0), yaw: float = 0.0, scale: float = 1.0) -> np.ndarray:
+    """A relaxed standing pose (arms down at the sides), feet on the floor. -> (22, 3).
+
+    root_xy: pelvis position in the ground plane; yaw: facing direction about +Z (0 = +X).
+    """
+    q = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (NUM_JOINTS, 1))
+    ang = np.deg2rad(80.0)
+    q[16] = [np.cos(-ang / 2), np.sin(-ang / 2), 0.0, 0.0]  # left arm down (about +X)
+    q[17] = [np.cos(ang / 2), np.sin(ang / 2), 0.0, 0.0]    # right arm down
+    q[0] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    off = rest_offsets(scale)
+    root = np.array([root_xy[0], root_xy[1], REST_POSITIONS[0, 2] * scale], np.float32)
+    pos, _ = forward_kinematics(q, root, off)
+    return np.asarray(pos, np.float32)

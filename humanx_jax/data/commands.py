@@ -1,0 +1,158 @@
+"""``humanx data synth | convert | check``."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+MOTION_SUFFIXES = {".bvh", ".npz", ".npy", ".h5", ".hdf5"}
+
+
+def roundtrip_error(reactor, actor, window: int = 60, stride: int = 30, cfg=None) -> float:
+    """Largest |recover(canonicalise(w)) - w| in metres over sliding windows of ``window`` frames.
+
+    reactor, actor: (T, 22, 3). Windows shorter than the clip are padded by the clip itself.
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from humanx_jax import representation as rep
+    from humanx_jax.config import RepresentationConfig
+
+    cfg = cfg or RepresentationConfig()
+    T = reactor.shape[0]
+    window = min(window, T)
+    starts = list(range(0, T - window + 1, stride)) or [0]
+    r = np.stack([reactor[s:s + window] for s in starts])
+    a = np.stack([actor[s:s + window] for s in starts])
+
+    @jax.jit
+    def err(r, a):
+        z, tr = rep.canonicalise(r, a, None, cfg)
+        rr, aa = rep.recover_joints(z, tr, cfg=cfg)
+        return jnp.maximum(jnp.abs(rr - r).max(), jnp.abs(aa - a).max())
+
+    return float(err(jnp.asarray(r), jnp.asarray(a)))
+
+
+def check_item(item) -> dict:
+    """Summary of a Motion or Interaction (per person) with the representation round-trip error."""
+    from humanx_jax.data.ops import motion_summary
+    from humanx_jax.motion import Interaction
+
+    if isinstance(item, Interaction):
+        out = {"name": item.name, "people": 2, "text": list(item.text)}
+        for role in ("actor", "reactor"):
+            out[role] = motion_summary(getattr(item, role))
+        reactor, actor = item.reactor.joints, item.actor.joints
+        out["min_pelvis_distance_m"] = float(np.min(np.linalg.norm(
+            reactor[:, 0, :2] - actor[:, 0, :2], axis=-1)))
+    else:
+        out = {"name": item.name, "people": 1, **motion_summary(item)}
+        reactor = item.joints
+        # A single person is checked as the reactor against a copy of itself 1.5 m away.
+        actor = reactor + np.array([1.5, 0.0, 0.0], np.float32)
+    out["roundtrip_error_m"] = roundtrip_error(reactor, actor)
+    return out
+
+
+def _files(path: Path):
+    if path.is_dir():
+        found = sorted(p for p in path.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES
+                       and p.name != "stats.npz")
+        if not found:
+            raise FileNotFoundError(f"{path}: no motion files ({', '.join(sorted(MOTION_SUFFIXES))})")
+        return found
+    if not path.exists():
+        raise FileNotFoundError(f"{path}: no such file or folder")
+    return [path]
+
+
+def _fmt(v):
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def cmd_check(args):
+    from humanx_jax.data.loaders import load_any
+
+    root = Path(args.path)
+    if (root / "index.json").exists():
+        return _check_synth_folder(root, args)
+    rows = []
+    for f in _files(root):
+        item = load_any(f, format=args.format, fps=args.fps)
+        rows.append({"file": str(f), **check_item(item)})
+    if args.json:
+        print(json.dumps(rows, indent=1))
+        return 0
+    for r in rows:
+        print(r["file"])
+        for k, v in r.items():
+            if k in ("file", "name"):
+                continue
+            if isinstance(v, dict):
+                print(f"  {k}: " + ", ".join(f"{kk}={_fmt(vv)}" for kk, vv in v.items()))
+            else:
+                print(f"  {k}: {_fmt(v)}")
+    worst = max(r["roundtrip_error_m"] for r in rows)
+    print(f"{len(rows)} file(s); worst round-trip error {worst:.2e} m")
+    return 0
+
+
+def _check_synth_folder(root: Path, args):
+    """A folder written by ``humanx data synth``: per-kind physical measures plus round trip."""
+    from humanx_jax.data import synth
+    from humanx_jax.motion import load_npz
+
+    index = json.loads((root / "index.json").read_text())
+    clips = [load_npz(root / "clips" / f"{c['name']}.npz") for c in index["clips"]]
+    report = synth.dataset_report(clips)
+    worst = max(roundtrip_error(c.reactor.joints, c.actor.joints) for c in clips[:50])
+    out = {"clips": len(clips), "per_kind": report, "roundtrip_error_m (first 50 clips)": worst}
+    print(json.dumps(out, indent=1, default=float) if args.json else _table(out))
+    return 0
+
+
+def _table(out) -> str:
+    lines = [f"clips: {out['clips']}"]
+    per = out["per_kind"]
+    if isinstance(per, dict):
+        for kind, vals in per.items():
+            vals_s = ", ".join(f"{k}={_fmt(v)}" for k, v in vals.items()) if isinstance(vals, dict) \
+                else _fmt(vals)
+            lines.append(f"  {kind}: {vals_s}")
+    for k, v in out.items():
+        if k not in ("clips", "per_kind"):
+            lines.append(f"{k}: {_fmt(v)}")
+    return "\n".join(lines)
+
+
+def cmd_convert(args):
+    from humanx_jax.data.loaders import load_any
+    from humanx_jax.motion import save_npz
+
+    kw = {"smplx_model": args.smplx_model} if args.smplx_model else {}
+    item = load_any(args.src, format=args.format, fps=args.fps, **kw)
+    save_npz(args.out, item)
+    n = item.num_frames
+    print(f"wrote {args.out}: {n} frames at 30 fps ({'two people' if hasattr(item, 'actor') else 'one person'})")
+    return 0
+
+
+def cmd_synth(args):
+    from humanx_jax.data import synth
+
+    out = Path(args.out)
+    synth.write_dataset(out, args.n, args.seed, progress=True)
+    index = json.loads((out / "index.json").read_text())
+    clips = index["clips"]
+    splits = {s: sum(c["split"] == s for c in clips) for s in ("train", "val", "test")}
+    frames = sum(c["frames"] for c in clips)
+    kinds = sorted({c["kind"] for c in clips})
+    print(f"wrote {len(clips)} clips ({frames} frames, {frames / 30 / 60:.1f} min) to {out}")
+    print(f"splits: {splits}; kinds ({len(kinds)}): {', '.join(kinds)}")
+    return 0
