@@ -291,19 +291,18 @@ def canonicalise(reactor, actor, reactor_rot=None,
     if reactor.shape != actor.shape or reactor.shape[-2:] != (NUM_JOINTS, 3) or reactor.ndim < 3:
         raise ValueError(f"canonicalise: reactor and actor must both be (..., T, 22, 3); got "
                          f"{reactor.shape} and {actor.shape}")
+    if reactor_rot is not None:
+        reactor_rot = jnp.asarray(reactor_rot, jnp.float32)
+        if reactor_rot.shape != reactor.shape[:-1] + (4,):
+            raise ValueError(f"canonicalise: reactor_rot must be {reactor.shape[:-1] + (4,)}, "
+                             f"got {reactor_rot.shape}")
     if cfg.canonical:
         tr = canonical_transform(reactor)
     else:
         tr = identity_transform(reactor.shape[:-3])
     rc = to_canonical(reactor, tr)
     ac = to_canonical(actor, tr)
-    if reactor_rot is None:
-        rot = ik.rotations_from_positions(rc)
-    else:
-        rot = jnp.asarray(reactor_rot, jnp.float32)
-        if rot.shape != reactor.shape[:-1] + (4,):
-            raise ValueError(f"canonicalise: reactor_rot must be {reactor.shape[:-1] + (4,)}, "
-                             f"got {rot.shape}")
+    rot = ik.rotations_from_positions(rc) if reactor_rot is None else reactor_rot
     return features(rc, ac, rot, cfg), tr
 
 
