@@ -67,7 +67,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dtype", default=None, help="float32 | bfloat16 (default: the config's)")
     p.add_argument("--repeats", type=int, default=50)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_lazy("humanx_jax.bench:bench_planner"))
+    p.set_defaults(func=_lazy("humanx_jax.planner.bench:bench_planner"))
 
     # humanx train ...
     train = sub.add_parser("train", help="training")

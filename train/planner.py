@@ -101,15 +101,37 @@ class SpanData:
         return r, a, text
 
 
-def embed_texts(clips, encoder_name: str, max_length: int):
-    """Unique texts of all clips -> ({text: row}, (U+1, E) table whose last row is "no text")."""
-    from humanx_jax.text import TextEncoder
+def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
+    """Unique texts of all clips -> ({text: row}, (U+1, E) table whose last row is "no text").
 
-    enc = TextEncoder.load(encoder_name, max_length=max_length)
+    The encoder is frozen, so embeddings are cached in ``cache`` (npz of texts, embeddings and
+    the encoder name). A cache that holds every text needed is used without loading the encoder
+    (this is how GPU machines without the encoder package train).
+    """
     uniq = sorted({t for c in clips for t in c.text if t})
-    emb = enc.encode(uniq) if uniq else np.zeros((0, enc.dim), np.float32)
-    table = np.concatenate([emb, np.zeros((1, enc.dim), np.float32)])
-    return {t: i for i, t in enumerate(uniq)}, table.astype(np.float32), enc
+    emb = None
+    if cache is not None and Path(cache).exists():
+        with np.load(cache, allow_pickle=False) as f:
+            if str(f["encoder"]) == encoder_name and int(f["max_length"]) == max_length:
+                have = {str(t): i for i, t in enumerate(f["texts"])}
+                if all(t in have for t in uniq):
+                    emb = np.asarray(f["embeddings"])[[have[t] for t in uniq]].reshape(len(uniq), -1)
+    if emb is None:
+        from humanx_jax.text import TextEncoder
+
+        enc = TextEncoder.load(encoder_name, max_length=max_length)
+        emb = enc.encode(uniq) if uniq else np.zeros((0, enc.dim), np.float32)
+        if cache is not None:
+            from humanx_jax.motion import atomic_write
+
+            def _write(tmp):
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, texts=np.array(uniq, dtype=np.str_), embeddings=emb,
+                             encoder=np.array(encoder_name), max_length=np.int64(max_length))
+
+            atomic_write(cache, _write)
+    table = np.concatenate([emb, np.zeros((1, emb.shape[1]), np.float32)])
+    return {t: i for i, t in enumerate(uniq)}, table.astype(np.float32)
 
 
 # ----------------------------------------------------------------------------- statistics
@@ -309,8 +331,9 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         raise FileExistsError(f"{ckpt_dir} already holds checkpoints: pass --resume to continue "
                               f"or choose another --out")
     train_clips, val_clips = load_clips(cfg, data_dir)
-    text_index, text_table, enc = embed_texts(train_clips + val_clips, cfg.text.encoder,
-                                              cfg.text.max_length)
+    cache = Path(cfg.data.cache_dir) / f"text_{Path(cfg.text.encoder).name}.npz"
+    text_index, text_table = embed_texts(train_clips + val_clips, cfg.text.encoder,
+                                         cfg.text.max_length, cache)
     if text_table.shape[1] != cfg.denoiser.text_dim:
         raise ValueError(f"text encoder gives {text_table.shape[1]}-dim embeddings but "
                          f"denoiser.text_dim is {cfg.denoiser.text_dim}")
@@ -346,8 +369,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     text_table_j = jnp.asarray(text_table)
     metrics_path = out / "metrics.jsonl"
     out.mkdir(parents=True, exist_ok=True)
-    meta = _meta(cfg, enc.name if hasattr(enc, "name") else cfg.text.encoder, text_table.shape[1],
-                 {"span": span})
+    meta = _meta(cfg, cfg.text.encoder, text_table.shape[1], {"span": span})
 
     def texts(idx):
         idx = np.where(idx < 0, len(text_table) - 1, idx)
