@@ -52,6 +52,7 @@ class DiffusionConfig:
     guidance: float = 5.0        # w
     text_drop: float = 0.15      # classifier-free guidance mask rate in training
     beta_schedule: str = "cosine"
+    unroll: bool = False         # unroll the sampling loop (see planner.diffusion.sample)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,12 +136,12 @@ def _read_preset(name_or_path: str, seen=()) -> dict:
         known = sorted(x.stem for x in CONFIG_DIR.glob("*.yaml"))
         raise FileNotFoundError(f"config {name_or_path!r} not found ({p}); presets: {known}")
     raw = yaml.safe_load(p.read_text()) or {}
+    raw.setdefault("name", p.stem)
     base = raw.pop("base", None)
     if base:
         if base in seen:
             raise ValueError(f"config {p}: circular base {base!r}")
         raw = _merge(_read_preset(base, (*seen, base)), raw)
-    raw.setdefault("name", p.stem)
     return raw
 
 

@@ -77,11 +77,13 @@ def guided_x0(apply: DenoiseFn, params, z_t, history, t, text, has_text, guidanc
 
 
 def sample(apply: DenoiseFn, params, sched: Schedule, history, text, has_text, rng,
-           future: int, guidance: float = 5.0):
+           future: int, guidance: float = 5.0, unroll: bool = False):
     """Full reverse chain from pure noise to a clean window.
 
     history: (B, h, D) normalised clean history; text: (B, E); has_text: (B,).
-    Returns z0 (B, future, D). Pure and jit-able (``future`` must be static).
+    Returns z0 (B, future, D). Pure and jit-able (``future`` and ``unroll`` must be static);
+    ``unroll`` lays the T steps out flat, which lets XLA schedule across steps (faster at small
+    batch on a GPU, longer to compile).
     """
     b, _, d = history.shape
     steps = sched.betas.shape[0]
@@ -99,5 +101,5 @@ def sample(apply: DenoiseFn, params, sched: Schedule, history, text, has_text, r
         z = jnp.where(t > 0, mean + jnp.sqrt(sched.post_var[t]) * noise, x0)
         return z, rng
 
-    z, _ = jax.lax.fori_loop(0, steps, body, (z, rng))
+    z, _ = jax.lax.fori_loop(0, steps, body, (z, rng), unroll=steps if unroll else 1)
     return z

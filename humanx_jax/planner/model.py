@@ -65,7 +65,7 @@ class Planner:
         """Guided reverse chain. history_n: (B, h, D) normalised -> (B, k, D) normalised."""
         g = self.cfg.diffusion.guidance if guidance is None else guidance
         return diffusion.sample(self.apply, params, self.schedule, history_n, text, has_text, rng,
-                                self.k, g)
+                                self.k, g, self.cfg.diffusion.unroll)
 
     def sample_window(self, params, stats, reactor_hist, actor_hist, text, has_text, rng,
                       reactor_rot_hist=None, guidance=None):
