@@ -1,0 +1,438 @@
+"""One entry point for every motion source, and the checks all dataset loaders share.
+
+``load_any(path)`` guesses the format of a file (or clip folder) and returns a
+:class:`~humanx_jax.motion.Motion` for single-person sources or an
+:class:`~humanx_jax.motion.Interaction` for two-person ones, always in the project's frame:
+Z up, metres, 30 fps. ``load_actor(path)`` is what the CLI's ``--actor FILE`` uses.
+
+Formats (``format=`` names, as the CLI's ``--format`` takes them):
+
+=================  =====================================================================
+``bvh``            any BVH file (:func:`humanx_jax.data.bvh.load_bvh`)
+``npz``            the project's own npz (:func:`humanx_jax.motion.load_npz`)
+``interhuman``     an InterHuman person file ``motions_processed/person{1,2}/<id>.npy``
+                   (T, 492), or an InterHuman root folder with ``clip=``
+``interx-skeleton`` an Inter-X ``skeletons/<clip>/P{1,2}.npy`` (T, 64, 3), its clip folder,
+                   or an Inter-X root folder with ``clip=``
+``interx-smplx``   an Inter-X ``motions/<clip>/P{1,2}.npz`` of SMPL-X parameters (needs
+                   ``smplx_model=``), its clip folder, or an Inter-X root with ``clip=``
+``interx-h5``      Inter-X's processed ``.h5`` (T, 56, 6) per clip; ``clip=`` picks one
+=================  =====================================================================
+
+A person file that sits in its dataset's layout next to its partner (``person1``/``person2``,
+``P1``/``P2``) is loaded as the whole two-person clip unless ``pair=False``.
+
+Every loader validates its input and raises :class:`~humanx_jax.motion.MotionFormatError`
+naming the file (and the frame where one applies) for a wrong shape, missing keys, or NaN
+gaps too long to fill; short NaN gaps are filled by linear interpolation with a warning
+(:func:`humanx_jax.data.ops.fill_nan_gaps`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from humanx_jax.motion import Interaction, Motion, MotionFormatError, load_npz
+
+TARGET_FPS = 30.0
+FORMATS: tuple[str, ...] = (
+    "bvh", "npz", "interhuman", "interx-skeleton", "interx-smplx", "interx-h5",
+)
+_FORMAT_ALIASES = {
+    "interx_h5": "interx-h5", "h5": "interx-h5", "interx-skel": "interx-skeleton",
+    "interx_skeleton": "interx-skeleton", "interx_smplx": "interx-smplx", "smplx": "interx-smplx",
+    "project": "npz",
+}
+
+
+# --------------------------------------------------------------------------------------------
+# Shared checks (used by interhuman.py and interx.py)
+# --------------------------------------------------------------------------------------------
+
+def finite_joints(joints, name: str, max_gap: int = 5) -> np.ndarray:
+    """Joint positions with short NaN/inf gaps filled; long gaps are an error.
+
+    joints: (T, 22, 3). name: the file, for messages. Infinite values count as missing.
+    Calls :func:`humanx_jax.data.ops.fill_nan_gaps` (which warns about what it filled and
+    raises MotionFormatError naming ``name`` and the first bad frame). -> (T, 22, 3) float32.
+    """
+    j = np.array(joints, dtype=np.float32)
+    j[~np.isfinite(j)] = np.nan
+    if not np.isnan(j).any():
+        return j
+    from humanx_jax.data import ops
+
+    filled, _ = ops.fill_nan_gaps(j, max_gap=max_gap, name=str(name))
+    return np.asarray(filled, np.float32)
+
+
+def finite_rows(x, name: str, what: str = "values", max_gap: int = 5) -> np.ndarray:
+    """Per-frame parameters (rotations in 6D or axis-angle, translations) with NaN gaps filled.
+
+    x: (T, ...) array, one row per frame. The same rule as :func:`finite_joints`: a frame with
+    any missing value is linearly interpolated from its neighbours across gaps of at most
+    ``max_gap`` frames (with a warning); a longer gap, or a gap touching the first or last
+    frame that is longer than ``max_gap`` (those are held from the nearest valid frame),
+    raises MotionFormatError naming ``name``, ``what`` and the first bad frame.
+    -> (T, ...) float32.
+    """
+    a = np.array(x, dtype=np.float64)
+    t = a.shape[0]
+    flat = a.reshape(t, -1)
+    bad = ~np.isfinite(flat).all(axis=1)
+    if not bad.any():
+        return a.astype(np.float32)
+    if bad.all():
+        raise MotionFormatError(f"{name}: {what} are NaN in every frame (from frame 0)")
+    # Runs of bad frames: [start, stop).
+    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    for s, e in zip(starts, stops):
+        if e - s > max_gap:
+            raise MotionFormatError(
+                f"{name}: {what} missing (NaN) for {e - s} frames from frame {s} "
+                f"(at most {max_gap} can be filled)")
+    good = np.flatnonzero(~bad)
+    frames = np.arange(t)
+    # np.interp holds the end values beyond the first/last valid frame.
+    flat = np.stack([np.interp(frames, good, flat[good, c]) for c in range(flat.shape[1])], 1)
+    warnings.warn(f"{name}: filled {int(bad.sum())} frame(s) of missing {what} "
+                  f"(first at frame {int(starts[0])}) by interpolation", stacklevel=2)
+    return flat.reshape(a.shape).astype(np.float32)
+
+
+def bucket_length(num_frames: int, smallest: int = 64) -> int:
+    """The padded length used for jitted per-clip conversions: the next power of two.
+
+    Clips of a dataset have many different lengths; padding them to a few bucket lengths lets
+    each jitted conversion compile once per bucket instead of once per clip length.
+    """
+    return max(smallest, 1 << max(0, int(num_frames) - 1).bit_length())
+
+
+def call_bucketed(fn, *arrays):
+    """``fn(*arrays)`` with the frame axis padded to :func:`bucket_length` and cut back.
+
+    fn: a jitted function of arrays whose leading axis is frames, returning arrays (or a tuple
+    of them) with the same leading axis. arrays: (T, ...) each, padded by repeating the last
+    frame (so padding never creates degenerate values). -> NumPy outputs with leading axis T.
+    """
+    import jax
+
+    t = int(np.shape(arrays[0])[0])
+    n = bucket_length(t)
+    padded = []
+    for a in arrays:
+        a = np.asarray(a)
+        padded.append(np.concatenate([a, np.repeat(a[-1:], n - t, axis=0)]) if n > t else a)
+    out = fn(*padded)
+    return jax.tree.map(lambda o: np.asarray(o)[:t], out)
+
+
+def read_lines(path) -> tuple[str, ...]:
+    """The non-empty, stripped lines of a text file; () when the file does not exist."""
+    p = Path(path)
+    if not p.is_file():
+        return ()
+    with open(p, encoding="utf-8", errors="replace") as f:
+        return tuple(line.strip() for line in f if line.strip())
+
+
+def to_fps(motion: Motion, fps: float = TARGET_FPS) -> Motion:
+    """Resample to ``fps`` (no-op when already there). Uses :func:`humanx_jax.data.ops.resample`."""
+    if abs(motion.fps - fps) < 1e-6:
+        return motion
+    from humanx_jax.data import ops
+
+    return ops.resample(motion, fps)
+
+
+def floor_shift(motion: Motion) -> float:
+    """The vertical translation :func:`humanx_jax.data.ops.align_floor` would apply (metres)."""
+    from humanx_jax.data import ops
+
+    aligned = ops.align_floor(motion)
+    return float(np.median(aligned.joints[..., 2] - motion.joints[..., 2]))
+
+
+def shift_z(motion: Motion, dz: float) -> Motion:
+    """The motion moved up by ``dz`` metres (rotations unchanged)."""
+    j = motion.joints.copy()
+    j[..., 2] += np.float32(dz)
+    return dataclasses.replace(motion, joints=j)
+
+
+def align_floor_pair(actor: Motion, reactor: Motion) -> tuple[Motion, Motion]:
+    """Put both people on one floor: the same vertical shift for both.
+
+    Each person's floor is estimated as :func:`humanx_jax.data.ops.align_floor` does (lowest foot
+    joint over the first frames); the lower of the two floors is moved to z = 0, so neither
+    person starts below the floor and their relative height is kept.
+    """
+    dz = max(floor_shift(actor), floor_shift(reactor))
+    return shift_z(actor, dz), shift_z(reactor, dz)
+
+
+def finish_pair(first: Motion, second: Motion, *, actor_is_first: bool, text=(), name: str = "",
+                align_floor: bool = True) -> Interaction:
+    """Resample both people to 30 fps, put them on one floor and assign the roles.
+
+    first, second: the clip's two people in file order (e.g. person1/person2 or P1/P2), same
+    frame count and fps. -> Interaction(actor, reactor) with ``text`` on it and on both people.
+    """
+    if first.num_frames != second.num_frames:
+        raise MotionFormatError(
+            f"{name}: the two people have {first.num_frames} and {second.num_frames} frames")
+    first, second = to_fps(first), to_fps(second)
+    if align_floor:
+        first, second = align_floor_pair(first, second)
+    text = tuple(text)
+    first = dataclasses.replace(first, text=text)
+    second = dataclasses.replace(second, text=text)
+    actor, reactor = (first, second) if actor_is_first else (second, first)
+    return Interaction(actor, reactor, text=text, name=name)
+
+
+def finish_single(motion: Motion, align_floor: bool = True) -> Motion:
+    """Resample one person to 30 fps and put them on the floor."""
+    motion = to_fps(motion)
+    if align_floor:
+        motion = shift_z(motion, floor_shift(motion))
+    return motion
+
+
+# --------------------------------------------------------------------------------------------
+# Format guessing and the dispatcher
+# --------------------------------------------------------------------------------------------
+
+def _npy_shape(path: Path) -> tuple[int, ...]:
+    try:
+        return tuple(np.load(path, mmap_mode="r", allow_pickle=False).shape)
+    except Exception as e:  # noqa: BLE001 - re-raised with the file name
+        raise MotionFormatError(f"{path}: not a readable .npy file ({e})") from e
+
+
+def _npz_keys(path: Path) -> set[str]:
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return set(data.files)
+    except Exception as e:  # noqa: BLE001 - re-raised with the file name
+        raise MotionFormatError(f"{path}: not a readable .npz file ({e})") from e
+
+
+def guess_format(path) -> str:
+    """The format name of a motion file or clip folder (one of :data:`FORMATS`).
+
+    Decides from the extension, then an ``.npy``'s shape ((T, 492) InterHuman, (T, 64, 3)
+    Inter-X skeleton) or an ``.npz``'s keys (``joints``/``actor_joints``: project format;
+    ``root_orient``/``pose_body``/``trans``: Inter-X SMPL-X). Folders: an InterHuman root
+    (``motions_processed/``), an Inter-X root (``skeletons/`` or ``motions/``; skeletons
+    preferred) or an Inter-X clip folder (``P1.npy`` or ``P1.npz``).
+    Raises MotionFormatError saying what was found when nothing matches.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file or folder")
+    if p.is_dir():
+        if (p / "motions_processed").is_dir():
+            return "interhuman"
+        if (p / "P1.npy").is_file() or (p / "P2.npy").is_file():
+            return "interx-skeleton"
+        if (p / "P1.npz").is_file() or (p / "P2.npz").is_file():
+            return "interx-smplx"
+        if (p / "skeletons").is_dir():
+            return "interx-skeleton"
+        if (p / "motions").is_dir():
+            return "interx-smplx"
+        raise MotionFormatError(
+            f"{p}: folder is not a dataset root or clip folder I know (expected "
+            "motions_processed/ for InterHuman, skeletons/ or motions/ for Inter-X, or "
+            "P1.npy/P1.npz of an Inter-X clip)")
+    ext = p.suffix.lower()
+    if ext == ".bvh":
+        return "bvh"
+    if ext in (".h5", ".hdf5"):
+        return "interx-h5"
+    if ext == ".npy":
+        shape = _npy_shape(p)
+        if len(shape) == 2 and shape[1] == 492:
+            return "interhuman"
+        if len(shape) == 3 and shape[1:] == (64, 3):
+            return "interx-skeleton"
+        raise MotionFormatError(
+            f"{p}: .npy of shape {shape} is neither an InterHuman person file (T, 492) nor an "
+            "Inter-X skeleton (T, 64, 3)")
+    if ext == ".npz":
+        keys = _npz_keys(p)
+        if "joints" in keys or "actor_joints" in keys or "reactor_joints" in keys:
+            return "npz"
+        if keys & {"root_orient", "pose_body", "trans"}:
+            return "interx-smplx"
+        raise MotionFormatError(
+            f"{p}: .npz with keys {sorted(keys)} is neither the project format (joints or "
+            "actor_joints/reactor_joints) nor Inter-X SMPL-X parameters (root_orient, "
+            "pose_body, trans)")
+    raise MotionFormatError(
+        f"{p}: unknown motion file extension {ext!r} (known: .bvh, .npz, .npy, .h5)")
+
+
+def _normalise_format(format: str | None) -> str | None:
+    if format is None:
+        return None
+    f = format.strip().lower()
+    f = _FORMAT_ALIASES.get(f, f)
+    if f not in FORMATS:
+        raise ValueError(f"unknown format {format!r}; expected one of {', '.join(FORMATS)}")
+    return f
+
+
+def _partner(p: Path, names: tuple[str, str]) -> Path | None:
+    """The other person's file of a two-person layout, or None."""
+    a, b = names
+    if p.parent.name == a:
+        q = p.parent.parent / b / p.name
+    elif p.parent.name == b:
+        q = p.parent.parent / a / p.name
+    elif p.stem == a:
+        q = p.with_name(b + p.suffix)
+    elif p.stem == b:
+        q = p.with_name(a + p.suffix)
+    else:
+        return None
+    return q if q.is_file() else None
+
+
+def _npz_project(p: Path, fps: float | None, max_gap: int,
+                 align_floor: bool) -> Motion | Interaction:
+    item = load_npz(p)
+
+    def fix(m: Motion) -> Motion:
+        j = finite_joints(m.joints, str(p), max_gap)
+        rot = m.rotations
+        if rot is not None and not np.isfinite(rot).all():
+            rot = finite_rows(rot, str(p), "rotations", max_gap)
+        m = dataclasses.replace(m, joints=j, rotations=rot, fps=fps or m.fps)
+        return to_fps(m)
+
+    if isinstance(item, Interaction):
+        actor, reactor = fix(item.actor), fix(item.reactor)
+        if align_floor:
+            actor, reactor = align_floor_pair(actor, reactor)
+        return Interaction(actor, reactor, text=item.text, name=item.name)
+    m = fix(item)
+    return shift_z(m, floor_shift(m)) if align_floor else m
+
+
+def load_any(path, format: str | None = None, fps: float | None = None,
+             **kw) -> Motion | Interaction:
+    """Load any supported motion source into the project frame (Z up, metres, 30 fps).
+
+    path: a file or clip/dataset folder (see the module docstring for what is recognised).
+    format: one of :data:`FORMATS` to skip guessing (aliases such as ``h5`` also work).
+    fps: the source frame rate, overriding the file's header or the dataset's default
+        (e.g. a BVH with a wrong ``Frame Time``); the result is still resampled to 30 fps.
+    kw: passed to the format's loader, e.g. ``clip=`` (a dataset root or an h5 file),
+        ``swap=`` (InterHuman: person2 acts), ``order=`` / ``texts=`` (Inter-X roles and texts),
+        ``smplx_model=`` (raw Inter-X), ``pair=False`` (only this person's file),
+        ``align_floor=`` (dataset formats align by default; the project npz is kept as saved
+        unless ``align_floor=True``; BVH always aligns), ``max_gap=`` (longest NaN gap to
+        fill), and for BVH ``joint_map=``, ``up=``, ``unit=``, ``name=``, ``mirror=``.
+        Options given as None count as not given (so a CLI can pass its defaults through), and
+        ``smplx_model`` is ignored by formats that do not need it.
+    Returns a Motion for single-person sources, an Interaction for two-person ones.
+    """
+    p = Path(path)
+    fmt = _normalise_format(format) or guess_format(p)
+    if not p.exists():
+        raise FileNotFoundError(f"{p}: no such file or folder")
+    kw = {k: v for k, v in kw.items() if v is not None}
+    if fmt != "interx-smplx":
+        kw.pop("smplx_model", None)
+    pair = kw.pop("pair", None)
+    max_gap = kw.get("max_gap", 5)
+
+    if fmt == "bvh":
+        from humanx_jax.data.bvh import load_bvh
+
+        if kw.pop("align_floor", True) is not True:
+            raise TypeError("format 'bvh' always aligns the floor (no align_floor=False)")
+        return load_bvh(p, fps=fps, **kw)
+    if fmt == "npz":
+        _reject(kw, "npz", allowed={"max_gap", "align_floor"})
+        return _npz_project(p, fps, max_gap, bool(kw.get("align_floor", False)))
+    if fmt == "interhuman":
+        from humanx_jax.data import interhuman as ih
+
+        if p.is_dir():
+            clip = _need_clip(kw, p)
+            return ih.load_interhuman_clip(p, clip, fps=fps, **kw)
+        if pair is not False and _partner(p, ("person1", "person2")) is not None:
+            # The whole clip, whichever person's file was named (roles as usual: person1 acts
+            # unless swap=True).
+            return ih.load_interhuman_clip(p.parent.parent.parent, p.stem, fps=fps, **kw)
+        kw.pop("swap", None)
+        return ih.load_interhuman_person(p, fps=fps, **kw)
+    if fmt in ("interx-skeleton", "interx-smplx"):
+        from humanx_jax.data import interx as ix
+
+        loader = ix.load_interx_skeleton if fmt == "interx-skeleton" else ix.load_interx_smplx
+        person = (ix.load_interx_skeleton_person if fmt == "interx-skeleton"
+                  else ix.load_interx_smplx_person)
+        if p.is_dir():
+            if "clip" in kw:  # dataset root
+                return loader(p, kw.pop("clip"), fps=fps, **kw)
+            # a clip folder: <root>/<skeletons|motions>/<clip>/
+            return loader(p.parent.parent, p.name, fps=fps, **kw)
+        if pair is not False and _partner(p, ("P1", "P2")) is not None:
+            return loader(p.parent.parent.parent, p.parent.name, fps=fps, **kw)
+        for k in ("order", "texts"):
+            kw.pop(k, None)
+        return person(p, fps=fps, **kw)
+    if fmt == "interx-h5":
+        from humanx_jax.data import interx as ix
+
+        clip = kw.pop("clip", None)
+        if clip is None:
+            clips = ix.interx_h5_clips(p)
+            if len(clips) != 1:
+                raise ValueError(
+                    f"{p}: holds {len(clips)} clips; say which with clip= (--clip), e.g. "
+                    f"{', '.join(clips[:3])}")
+            clip = clips[0]
+        return ix.load_interx_h5(p, clip, fps=fps, **kw)
+    raise AssertionError(fmt)  # pragma: no cover - _normalise_format guards this
+
+
+def _need_clip(kw: dict, p: Path) -> str:
+    if "clip" not in kw:
+        raise ValueError(f"{p}: is a dataset root; say which clip with clip=")
+    return str(kw.pop("clip"))
+
+
+def _reject(kw: dict, fmt: str, allowed: set[str]) -> None:
+    extra = set(kw) - allowed
+    if extra:
+        raise TypeError(f"format {fmt!r} takes no option(s) {', '.join(sorted(extra))}")
+
+
+def load_actor(path, format: str | None = None, fps: float | None = None, role: str = "actor",
+               **kw) -> Motion:
+    """The actor motion of any source (for the CLI's ``--actor FILE``).
+
+    A two-person source gives its ``role`` ("actor" or "reactor") person, carrying the clip's
+    text; a single-person source gives its Motion. Arguments as :func:`load_any`.
+    """
+    if role not in ("actor", "reactor"):
+        raise ValueError(f"role must be 'actor' or 'reactor', got {role!r}")
+    item = load_any(path, format=format, fps=fps, **kw)
+    if isinstance(item, Interaction):
+        m = getattr(item, role)
+        if not m.text and item.text:
+            m = dataclasses.replace(m, text=item.text)
+        return m
+    return item
+
