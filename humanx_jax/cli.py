@@ -93,6 +93,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=None, help="only the first N frames (30 fps)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
+
+    # humanx demo
+    p = sub.add_parser("demo", help="the main job on built-in data: plan a reactor, write npz + video")
+    p.add_argument("--out", default="out/demo", help="output folder")
+    p.add_argument("--kind", default="handshake", help="built-in interaction kind for the actor")
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--text", default=None, help="prompt (default: the clip's own description)")
+    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
+    p.add_argument("--no-video", action="store_true")
+    p.set_defaults(func=_lazy("humanx_jax.react:cmd_demo"))
     return ap
 
 

@@ -62,3 +62,44 @@ def cmd_react(args):
                    joints[:, 0, :2] - out["reactor"][:, 0, :2], axis=-1)))}
     print(json.dumps(summary))
     return 0
+
+
+def builtin_example(kind: str = "handshake", seed: int = 7):
+    """A two-person clip of the built-in procedural set (its actor drives the demo)."""
+    from humanx_jax.data import synth
+
+    return synth.generate_clip(kind, seed)
+
+
+def cmd_demo(args):
+    """Generate a built-in actor motion, plan the reactor with the shipped planner, write
+    ``OUT/demo.npz`` and ``OUT/demo.mp4`` and print a summary."""
+    from humanx_jax.data.commands import check_item
+    from humanx_jax.motion import Interaction, Motion, save_npz
+
+    out = Path(args.out)
+    clip = builtin_example(args.kind, args.seed)
+    prompt = args.text if args.text is not None else (clip.text[0] if clip.text else None)
+    online, meta = load_online_planner(args.checkpoint, args.seed)
+    t0 = time.time()
+    res = online.react(clip.actor.joints, prompt, progress=True)
+    seconds = time.time() - t0
+    text = (prompt,) if prompt else ()
+    inter = Interaction(clip.actor, Motion(res["reactor"], rotations=res["reactor_rot"],
+                                           name="reactor"), text=text, name=f"demo_{args.kind}")
+    save_npz(out / "demo.npz", inter)
+    print(f"built-in example: {args.kind} (seed {args.seed}), {clip.num_frames} frames; "
+          f"prompt: {prompt!r}")
+    print(f"planned {len(res['plan_starts'])} windows in {seconds:.1f} s -> {out / 'demo.npz'}")
+    summary = check_item(inter)
+    r = summary["reactor"]
+    print(f"reactor: height {r['height']:.2f} m, lowest foot {1000 * r['lowest_foot']:.0f} mm, "
+          f"skating {r['skating_mm']:.1f} mm/frame; closest pelvis distance "
+          f"{summary['min_pelvis_distance_m']:.2f} m")
+    if not args.no_video:
+        from humanx_jax.viz import interaction_video
+
+        interaction_video(out / "demo.mp4", clip.actor.joints, res["reactor"],
+                          caption=prompt or "(no prompt)", every=2)
+        print(f"video: {out / 'demo.mp4'} (actor blue, reactor red)")
+    return 0

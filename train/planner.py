@@ -46,7 +46,6 @@ CKPT_VERSION = 1
 def load_clips(cfg: Config, data_dir=None):
     """(train, val) lists of Interactions from a `humanx data synth` folder, a dataset root, or
     the built-in generator."""
-    from humanx_jax.data import synth
     from humanx_jax.motion import load_npz
 
     if data_dir is not None:
@@ -63,6 +62,8 @@ def load_clips(cfg: Config, data_dir=None):
         return train, val
     if cfg.data.dataset != "synthetic":
         raise ValueError(f"dataset {cfg.data.dataset!r}: pass --data with the converted folder")
+    from humanx_jax.data import synth
+
     clips = synth.generate_dataset(cfg.data.synthetic_n, cfg.data.synthetic_seed)
     train = [c for c in clips if synth.split_of(c) == "train"]
     val = [c for c in clips if synth.split_of(c) == "val"]
