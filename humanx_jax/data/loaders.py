@@ -400,7 +400,7 @@ def load_any(path, format: str | None = None, fps: float | None = None,
             clips = ix.interx_h5_clips(p)
             if len(clips) != 1:
                 raise ValueError(
-                    f"{p}: holds {len(clips)} clips; say which with clip= (--clip), e.g. "
+                    f"{p}: holds {len(clips)} clips; say which with clip=, e.g. "
                     f"{', '.join(clips[:3])}")
             clip = clips[0]
         return ix.load_interx_h5(p, clip, fps=fps, **kw)
