@@ -31,6 +31,7 @@ pose's bone directions (see tests/test_ik.py for measured numbers).
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -127,3 +128,26 @@ def rotations_from_positions(joints):
         local[k] = loc
         glob[k] = R.quat_mul(glob[p], loc)
     return jnp.stack(local, axis=-2)
+
+
+def measure_offsets(joints, local_quats) -> np.ndarray:
+    """The data's own rest-frame bone offsets, measured through its rotations.
+
+    joints: (T, 22, 3) positions; local_quats: (T, 22, 4) local rotations of the same frames
+    (e.g. from :func:`rotations_from_positions`). Returns (22, 3) float32: for each joint the mean
+    over frames of its offset from the parent expressed in the parent's global frame (row 0: the
+    mean pelvis position). Forward kinematics with these offsets reproduces captures whose rig
+    differs from ``skeleton.REST_POSITIONS`` (wider hips, other collar placement) far better than
+    ``skeleton.offsets_from_joints``, which keeps the template's bone directions.
+    """
+    from humanx_jax.skeleton import forward_kinematics, rest_offsets
+
+    j = jnp.asarray(joints, jnp.float32)
+    _, glob = jax.jit(forward_kinematics)(jnp.asarray(local_quats, jnp.float32), j[:, 0],
+                                          rest_offsets())
+    out = np.zeros((NUM_JOINTS, 3), np.float32)
+    out[0] = np.asarray(j[:, 0].mean(0))
+    for c in range(1, NUM_JOINTS):
+        p = PARENTS[c]
+        out[c] = np.asarray(R.quat_rotate(R.quat_conj(glob[:, p]), j[:, c] - j[:, p]).mean(0))
+    return out
