@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import re
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -108,7 +109,7 @@ _TYPICAL_HEIGHT = 1.7
 # Rotations taking a file's up axis onto +Z (proper rotations: handedness is kept).
 _UP_TO_Z = {
     "z": np.eye(3),
-    "y": np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]], np.float64),   # (x, y, z) -> (x, -z, y)
+    "y": ops.Y_UP_TO_Z_UP_MATRIX.astype(np.float64),                # (x, y, z) -> (x, -z, y)
     "x": np.array([[0, 1, 0], [0, 0, 1], [1, 0, 0]], np.float64),    # (x, y, z) -> (y, z, x)
     "-z": np.diag([1.0, -1.0, -1.0]),
     "-y": np.array([[1, 0, 0], [0, 0, 1], [0, -1, 0]], np.float64),  # (x, y, z) -> (x, z, -y)
@@ -331,8 +332,10 @@ def parse_bvh(path) -> BVHFile:
         if not parts:
             continue
         if len(rows) == n_frames:
-            # Extra lines after the declared frames: tolerated (some exporters append blanks or
-            # a trailer) but never read as frames.
+            # Extra lines after the declared frames: tolerated (some exporters append a
+            # trailer) but never read as frames.
+            warnings.warn(f"{path}: header says Frames: {n_frames}; ignoring the lines from "
+                          f"line {ln + 1} on", stacklevel=2)
             break
         if len(parts) != nch:
             raise MotionFormatError(
@@ -582,7 +585,7 @@ def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = No
 
     needed = sorted({n for e in jmap.values() for n in _map_names(e)})
     raw = map_joints(skel, bvh_forward_kinematics(skel, bvh.values, needed), jmap)  # (N, 22, 3)
-    if np.isnan(raw).any():
+    if not np.isfinite(raw).all():
         try:
             raw, _ = ops.fill_nan_gaps(raw, max_gap=max_gap, name=path)
         except MotionFormatError as e:
@@ -599,7 +602,10 @@ def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = No
         raise ValueError(f"{path}: up must be one of {sorted(_UP_TO_Z)}, got {up!r}")
     joints = raw @ _UP_TO_Z[up_axis].T
     if unit is None:
-        unit = CMU_UNIT if rig == "cmu_asf" else detect_unit(joints)[1]
+        try:
+            unit = CMU_UNIT if rig == "cmu_asf" else detect_unit(joints)[1]
+        except ValueError as e:
+            raise MotionFormatError(f"{path}: {e}; pass unit=") from None
     joints = joints * float(unit)
     if mirror is None:
         mirror = left_is_left(joints) < 0.0
