@@ -204,3 +204,15 @@ def test_stats_of_real_features(dataset):
     gcfg = RepresentationConfig(canonical=False)
     zg, trg = W.featurise_windows(b["reactor"], b["actor"], b["reactor_rot"], cfg=gcfg)
     assert np.abs(np.asarray(zg) - np.asarray(z)).max() > 0.1 and float(np.abs(trg.yaw).max()) == 0
+
+
+def test_bench_data_smoke(capsys):
+    import argparse
+    import json
+
+    from humanx_jax.bench import bench_data
+
+    assert bench_data(argparse.Namespace(frames=1000, batch=8, json=True)) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["frames"] == 1 * 8 * 60 * 3 and out["windows"] == 24  # ceil(1000/60)=17 -> 3x8
+    assert out["finite"] and out["frames_per_s"] > 0 and out["compile_s"] > 0
