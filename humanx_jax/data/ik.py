@@ -17,7 +17,8 @@ vectorised over the leading axes, so it runs under ``jit``/``vmap`` with no loop
   representation still comes from ``skeleton.heading_yaw``.)
 * **spine3** (children neck, L_collar, R_collar): the same, with the collar axis
   ``L_collar - R_collar`` as primary and collar midpoint -> neck as secondary.
-* **single-child joints**: the shortest-arc rotation (``rotations.quat_between``) taking the rest
+* **single-child joints** (solved a tree level at a time, vectorised over the level's joints):
+  the shortest-arc rotation (``rotations.quat_between``) taking the rest
   direction of the child's bone onto the observed direction, expressed in the parent's frame. This
   fixes no twist about the bone (twist is not observable from positions); it is zero twist
   relative to the parent.
@@ -91,6 +92,17 @@ def root_rotation(joints):
                                _vec(j, _PELVIS_VECTORS[0]), _vec(j, _PELVIS_VECTORS[1]))
 
 
+def _depth(j: int) -> int:
+    return 0 if PARENTS[j] < 0 else 1 + _depth(PARENTS[j])
+
+
+# Joints grouped by tree depth: each level is solved in one vectorised step (8 levels instead of
+# 21 sequential joints -> a smaller graph, faster compiles).
+LEVELS: tuple[tuple[int, ...], ...] = tuple(
+    tuple(j for j in range(1, NUM_JOINTS) if _depth(j) == d)
+    for d in range(1, 1 + max(_depth(j) for j in range(NUM_JOINTS))))
+
+
 def rotations_from_positions(joints):
     """Local joint rotations whose forward kinematics reproduces ``joints``.
 
@@ -104,29 +116,33 @@ def rotations_from_positions(joints):
         raise ValueError(f"rotations_from_positions: joints must be (..., 22, 3), got {j.shape}")
     rest = np.asarray(REST_POSITIONS, np.float32)
     batch = j.shape[:-2]
-    ident = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32), (*batch, 4))
     local: list = [None] * NUM_JOINTS
     glob: list = [None] * NUM_JOINTS
     local[0] = glob[0] = root_rotation(j)
-    for k in range(1, NUM_JOINTS):  # parents come first in PARENTS order
-        p = PARENTS[k]
-        kids = CHILDREN[k]
-        if len(kids) == 0:
-            loc = ident
-        elif len(kids) == 1:
-            c = kids[0]
-            rest_dir = jnp.asarray(rest[c] - rest[k])
-            obs = j[..., c, :] - j[..., k, :]
-            obs_local = R.quat_rotate(R.quat_conj(glob[p]), obs)
-            loc = R.quat_between(jnp.broadcast_to(rest_dir, obs_local.shape), obs_local)
-        else:
-            if k != 9:
-                raise AssertionError(f"unexpected multi-child joint {k}")
-            g = two_vector_rotation(_rest_vec(_SPINE3_VECTORS[0]), _rest_vec(_SPINE3_VECTORS[1]),
-                                    _vec(j, _SPINE3_VECTORS[0]), _vec(j, _SPINE3_VECTORS[1]))
-            loc = R.quat_normalize(R.quat_mul(R.quat_conj(glob[p]), g))
-        local[k] = loc
-        glob[k] = R.quat_mul(glob[p], loc)
+    for level in LEVELS:  # parents are always on the previous level
+        single = [k for k in level if len(CHILDREN[k]) == 1]
+        if single:
+            kids = [CHILDREN[k][0] for k in single]
+            g_p = jnp.stack([glob[PARENTS[k]] for k in single], axis=-2)      # (..., n, 4)
+            obs = j[..., np.array(kids), :] - j[..., np.array(single), :]      # (..., n, 3)
+            rest_dir = jnp.broadcast_to(jnp.asarray(rest[kids] - rest[single]), obs.shape)
+            loc = R.quat_between(rest_dir, R.quat_rotate(R.quat_conj(g_p), obs))
+            g = R.quat_mul(g_p, loc)
+            for i, k in enumerate(single):
+                local[k], glob[k] = loc[..., i, :], g[..., i, :]
+        for k in level:
+            if len(CHILDREN[k]) == 0:
+                local[k] = jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0, 0.0], jnp.float32),
+                                            (*batch, 4))
+                glob[k] = glob[PARENTS[k]]
+            elif len(CHILDREN[k]) > 1:
+                if k != 9:
+                    raise AssertionError(f"unexpected multi-child joint {k}")
+                g = two_vector_rotation(_rest_vec(_SPINE3_VECTORS[0]),
+                                        _rest_vec(_SPINE3_VECTORS[1]),
+                                        _vec(j, _SPINE3_VECTORS[0]), _vec(j, _SPINE3_VECTORS[1]))
+                local[k] = R.quat_normalize(R.quat_mul(R.quat_conj(glob[PARENTS[k]]), g))
+                glob[k] = g
     return jnp.stack(local, axis=-2)
 
 
