@@ -98,7 +98,7 @@ def test_feet_on_the_floor_and_no_skating(clips):
             assert abs(low.min()) < 0.01, (kind, role, low.min())
             # Some foot is always planted (no jumps here): never floating above 1 cm.
             assert low.max() < 0.01, (kind, role, low.max())
-            skate = float(foot_skating(j.astype(np.float32), 30.0)) * 1000.0
+            skate = synth.foot_skating_np(j, 30.0) * 1000.0
             assert skate < 5.0, (kind, role, skate)
             # Our own measure: toe joints low (< 3 cm) and slow (< 0.5 m/s) barely move.
             toe = j[:, [10, 11]]
@@ -107,6 +107,12 @@ def test_feet_on_the_floor_and_no_skating(clips):
             assert step[low_slow].mean() * 1000.0 < 5.0, (kind, role)
             # And the pelvis stays well above the floor, even in squats.
             assert j[:, 0, 2].min() > 0.3, (kind, role)
+
+
+def test_numpy_skating_matches_ops(clips):
+    for kind in ("walk_together", "push"):
+        j = clips[(kind, 0)][0].reactor.joints
+        assert abs(synth.foot_skating_np(j) - float(foot_skating(j, 30.0))) < 1e-6
 
 
 def test_partners_apart_and_facing(clips):

@@ -253,7 +253,7 @@ def _sample_gait(rng, scale, fast=False) -> _Gait:
     if fast:
         return _Gait(rng.uniform(0.25, 0.38) * scale, rng.uniform(0.26, 0.32),
                      rng.uniform(0.05, 0.09), rng.uniform(0.05, 0.07) * scale, 0.08)
-    return _Gait(rng.uniform(0.46, 0.62) * scale, rng.uniform(0.36, 0.46),
+    return _Gait(rng.uniform(0.48, 0.68) * scale, rng.uniform(0.38, 0.46),
                  rng.uniform(0.08, 0.16), rng.uniform(0.06, 0.09) * scale,
                  rng.uniform(0.1, 0.16))
 
@@ -517,7 +517,8 @@ class _Body:
             cent[k, :, 1] = toe[k, :, 1] - (np.sin(by) * rt[0] + np.cos(by) * rt[1])
         by = [fyaw[k] - _SIGN[k] * feet.splay for k in (0, 1)]
         yaw = np.unwrap(np.arctan2(np.sin(by[0]) + np.sin(by[1]), np.cos(by[0]) + np.cos(by[1])))
-        c = gaussian_filter1d(0.5 * (cent[0] + cent[1]), 3.0, axis=0, mode="nearest")
+        c, yaw = _support_path(t, 0.5 * (cent[0] + cent[1]), yaw, feet.steps)
+        c = gaussian_filter1d(c, 3.0, axis=0, mode="nearest")
         yaw = gaussian_filter1d(yaw, 3.0, mode="nearest") + self.yaw_add
         self.yaw = yaw
         fwd, left = self.fwd, self.left
@@ -653,6 +654,32 @@ class _Body:
     def solve(self):
         self.solve_torso()
         self.solve_upper()
+
+
+def _support_path(t, center, yaw, steps):
+    """Pelvis path from the footprints: linear through the support centre at every landing
+    (and at lift-offs that end a pause), so steady walking moves at a steady speed instead of
+    stopping in every double support.
+
+    t: (T,) s; center: (T, 2) raw centre of the two feet; yaw: (T,) unwrapped body yaw;
+    steps: the feet's _Step list. Returns (center (T, 2), yaw (T,)).
+    """
+    T = len(t)
+
+    def at(time):
+        return min(max(int(round(time * FPS)), 0), T - 1)
+
+    knots = [0]
+    prev_land = -np.inf
+    for st in sorted(steps, key=lambda x: x.t_land):
+        if st.t_lift - prev_land > 0.25:
+            knots.append(at(st.t_lift))
+        knots.append(at(st.t_land))
+        prev_land = st.t_land
+    knots.append(T - 1)
+    knots = np.unique(np.asarray(knots))
+    out = np.stack([np.interp(np.arange(T), knots, center[knots, i]) for i in (0, 1)], -1)
+    return out, np.interp(np.arange(T), knots, yaw[knots])
 
 
 def _fk(rot, root, off):
@@ -920,7 +947,7 @@ def _kind_wave_back(sc: _Scene):
 def _kind_hug(sc: _Scene):
     D0 = sc.u(1.1, 1.6)
     Dh = sc.u(0.3, 0.35) * sc.sm
-    off = sc.u(0.06, 0.08) * sc.sm      # each body a little to its own right: heads pass
+    off = sc.u(0.03, 0.05) * sc.sm      # each body a little to its own right: heads pass
     rng = sc.rng
     fa = sc.feet("a", (0.0, 0.0), sc.u(-0.05, 0.05))
     fr = sc.feet("r", (D0, 0.0), np.pi + sc.u(-0.1, 0.1))
@@ -947,6 +974,7 @@ def _kind_hug(sc: _Scene):
     for body in (A, B):
         body.pitch += sc.u(0.1, 0.15) * lean
         body.spine[:, 1] += sc.u(0.1, 0.16) * lean
+        body.spine[:, 2] += sc.u(0.06, 0.1) * lean   # upper body a little to its own right
     rock_f = sc.u(0.4, 0.7)
     rock = sc.u(0.04, 0.09) * np.sin(2 * np.pi * rock_f * (t - t_wrap)) * lean
     A.spine[:, 0] += rock
@@ -958,23 +986,28 @@ def _kind_hug(sc: _Scene):
     wrap = _window(t, t_wrap, t_wrap + dw, t_rel, t_rel + 0.5)
     contact = wrap > 0.999
     a_over = sc.heights[0] >= sc.heights[1] - 0.05   # the taller one's arms go over
+    hug_lat, hug_depth = sc.u(0.1, 0.14), sc.u(0.1, 0.14)
     for body, partner, ob, over in ((A, B, ob_a, a_over), (B, A, ob_r, not a_over)):
         pf, pl = partner.chest_frame()
         for k in (0, 1):
             sh = body.shoulder(k)
             opened = body.local_point(sh, np.array([0.28, _SIGN[k] * 0.22, -0.08]) * body.s)
             lateral = np.sum((sh - partner.joints[:, _SPINE3]) * pl, -1, keepdims=True)
-            lat = np.sign(lateral) * 0.08 * partner.s
+            # Wrists around the partner's back, outside the torso (the forearm is straight, so
+            # the wrist sits behind the shoulder blade rather than on the spine).
+            lat = np.sign(lateral) * hug_lat * partner.s
             if over:
-                anchor = partner.joints[:, _SPINE3] + 0.05 * partner.s * _UP
+                anchor = partner.joints[:, _SPINE3] + 0.04 * partner.s * _UP
             else:
                 anchor = partner.joints[:, _SPINE2] - 0.02 * partner.s * _UP
-            back = anchor - pf * (0.07 * partner.s) + pl * lat
-            w_open = ob[:, None]
+            back = anchor - pf * (hug_depth * partner.s) + pl * lat
             w_wrap = wrap[:, None]
             tgt = opened * (1 - w_wrap) + back * w_wrap
             weight = np.maximum(ob, wrap)
-            body.set_arm(k, tgt, weight, pole_local=(-0.2, 1.0, -0.4 if over else -0.8))
+            # Elbows out to the sides of the partner's torso.
+            pole = pl * np.sign(lateral) - _UP * (0.3 if over else 0.6) - pf * 0.2
+            pole_open = body.local_point(np.zeros_like(sh), np.array([-0.1, _SIGN[k], -0.5]))
+            body.set_arm(k, tgt, weight, pole=pole * w_wrap + pole_open * (1 - w_wrap))
     A.look_target = B.joints[:, _HEAD] + B.left * (0.5 * lean[:, None]) + 0.0
     B.look_target = A.joints[:, _HEAD] + A.left * (0.5 * lean[:, None])
     A.solve_upper()
@@ -1207,8 +1240,9 @@ def _kind_dance_mirror(sc: _Scene):
     D = sc.u(1.0, 1.6)
     fa, fr, t0, mode = _face_prelude(sc, D, max_time=1.5)
     beat = sc.u(0.5, 0.68)
-    n = int(rng.integers(4, 8))
     ts = t0 + sc.u(0.2, 0.5)
+    room = (MAX_FRAMES / FPS - 0.8 - ts - sc.delay) / (2 * beat)
+    n = int(np.clip(rng.integers(3, 7), 2, max(2, math.floor(room))))
     amp = sc.u(0.22, 0.38)
     d0 = 1.0 if rng.random() < 0.5 else -1.0
     moves, y = [], 0.0
@@ -1422,18 +1456,22 @@ def _kind_sit_beside(sc: _Scene):
     rng = sc.rng
     side = 1.0 if rng.random() < 0.5 else -1.0
     fa = sc.feet("a", (0.0, 0.0), sc.u(-0.1, 0.1), width=sc.u(1.3, 1.6), splay=sc.u(0.2, 0.35))
-    r = sc.u(1.3, 2.0)
-    phi = side * sc.u(0.6, 2.6)
-    start = r * np.array([math.cos(phi), math.sin(phi)])
-    yaw0 = math.atan2(-start[1], -start[0]) + sc.u(-0.3, 0.3)
-    fr = sc.feet("r", start, yaw0, width=sc.u(1.3, 1.6), splay=sc.u(0.2, 0.35))
+    r0, phi = sc.u(1.2, 2.0), side * sc.u(0.6, 2.6)
+    yaw_noise, width, splay = sc.u(-0.3, 0.3), sc.u(1.3, 1.6), sc.u(0.2, 0.35)
     t_s = sc.u(0.4, 0.9)
     dur_a = sc.u(1.0, 1.4)
     spot = np.array([sc.u(-0.1, 0.15), side * sc.u(0.6, 0.75) * sc.sm])
     yaw_r = -side * sc.u(0.0, 0.35)
-    t_arrive = fr.walk_to(t_s + sc.delay, spot, yaw_r, sc.gait_r, face="travel")
-    t_r = t_arrive + sc.u(0.15, 0.4)
     dur_r = sc.u(1.0, 1.3)
+    wait = sc.u(0.15, 0.4)
+    for shrink in (1.0, 0.8, 0.65, 0.5, 0.4):   # start closer if the walk would not fit in 8 s
+        start = spot + (r0 * shrink) * np.array([math.cos(phi), math.sin(phi)])
+        yaw0 = math.atan2(-start[1], -start[0]) + yaw_noise
+        fr = sc.feet("r", start, yaw0, width=width, splay=splay)
+        t_arrive = fr.walk_to(t_s + 0.3 + sc.delay, spot, yaw_r, sc.gait_r, face="travel")
+        t_r = t_arrive + wait
+        if t_r + dur_r + 0.5 <= MAX_FRAMES / FPS:
+            break
     t_end = min(t_r + dur_r + sc.u(0.6, 1.2), MAX_FRAMES / FPS)
     A, B = sc.bodies(fa, fr, t_end)
     t = sc.t
@@ -1448,7 +1486,7 @@ def _kind_sit_beside(sc: _Scene):
             tgt = knee + f * (0.14 * body.s) - _UP * (0.06 * body.s) - l * (_SIGN[k] * 0.03 * body.s)
             body.set_arm(k, tgt, w, pole_local=(-0.3, 1.0, -0.3))
     _look_at_each_other(A, B)
-    A.look_w = 0.3 + 0.7 * _ramp(t, t_s + sc.delay, t_s + sc.delay + 0.5)
+    A.look_w = 0.3 + 0.7 * _ramp(t, t_s + 0.3 + sc.delay, t_s + sc.delay + 0.8)
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -1708,27 +1746,42 @@ def write_dataset(out_dir, n: int, seed: int = 0, progress: bool = True) -> Path
     return atomic_write(out / "index.json", _write)
 
 
+def foot_skating_np(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5) -> float:
+    """NumPy twin of :func:`humanx_jax.data.ops.foot_skating` for host-side reports (the jnp
+    version recompiles for every new clip length when called eagerly). Same definition: mean xy
+    slide (m) per (frame, foot joint) in contact, contact = below ``height`` (ankle, foot) and
+    slower than ``speed`` (backward difference; frame 0 uses the forward one).
+    joints: (T, 22, 3) -> float (metres)."""
+    j = np.asarray(joints, np.float32)[:, [7, 10, 8, 11]]
+    vel = np.diff(j, axis=0) * fps
+    vel = np.concatenate([vel[:1], vel], axis=0)
+    thr = np.array([height[0], height[1], height[0], height[1]], np.float32)
+    contact = (j[..., 2] < thr) & (np.linalg.norm(vel, axis=-1) < speed)
+    slide = np.linalg.norm(j[1:, :, :2] - j[:-1, :, :2], axis=-1)
+    c = contact[1:]
+    return float(np.sum(slide * c) / max(float(c.sum()), 1.0))
+
+
 def dataset_report(clips) -> dict:
     """Per-kind summary of synthetic clips (for ``humanx data check``).
 
     clips: Interactions (names as made by this module). Returns {kind: {"count", "mean_frames",
-    "skating_mm" (mean foot slide per contact frame, both people, ops.foot_skating),
+    "skating_mm" (mean foot slide per contact frame, both people, as ops.foot_skating),
     "lowest_foot_mm" (lowest foot joint over the clips), "min_partner_distance_m" (closest
     horizontal pelvis distance)}} plus "all" over every clip.
     """
-    from humanx_jax.data.ops import foot_skating
-
     rows: dict[str, list] = {}
     for c in clips:
         k = kind_of(c)
         ja, jb = c.actor.joints, c.reactor.joints
-        sk = 0.5 * (float(foot_skating(ja, c.fps)) + float(foot_skating(jb, c.fps))) * 1000.0
+        sk = 0.5 * (foot_skating_np(ja, c.fps) + foot_skating_np(jb, c.fps)) * 1000.0
         low = float(min(ja[:, [7, 8, 10, 11], 2].min(), jb[:, [7, 8, 10, 11], 2].min())) * 1000.0
         dist = float(np.linalg.norm(ja[:, 0, :2] - jb[:, 0, :2], axis=-1).min())
         for key in (k, "all"):
             rows.setdefault(key, []).append((c.num_frames, sk, low, dist))
     out = {}
-    for key, r in rows.items():
+    for key in [k for k in KINDS if k in rows] + ["all"]:
+        r = rows[key]
         a = np.array(r, np.float64)
         out[key] = {"count": len(r), "mean_frames": float(a[:, 0].mean()),
                     "skating_mm": float(a[:, 1].mean()), "lowest_foot_mm": float(a[:, 2].min()),
