@@ -69,8 +69,7 @@ def restore(directory, target=None, step: int | None = None):
             raise CheckpointError(f"{directory}: no complete checkpoint in this folder")
         if target is not None:
             target = jax.device_get(target)
-            stored = mgr.item_metadata(step)
-            _check_match(directory, step, stored["state"], target)
+            _check_match(directory, step, _stored_tree(directory, step), target)
             args = ocp.args.StandardRestore(target)
         else:
             args = ocp.args.StandardRestore()
@@ -79,6 +78,16 @@ def restore(directory, target=None, step: int | None = None):
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(f"{directory} step {step}: cannot restore ({e})") from e
     return out["state"], dict(out["meta"]), step
+
+
+def _stored_tree(directory, step):
+    """Array metadata tree (shapes, dtypes) of a step's state, without reading the arrays."""
+    try:
+        meta = ocp.StandardCheckpointer().metadata(Path(directory).resolve() / str(step) / "state")
+    except Exception as e:  # noqa: BLE001
+        raise CheckpointError(f"{directory} step {step}: corrupt checkpoint ({e})") from e
+    item = getattr(meta, "item_metadata", meta)
+    return getattr(item, "tree", item)
 
 
 def _check_match(directory, step, stored, target):

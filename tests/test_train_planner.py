@@ -66,7 +66,7 @@ def test_train_checkpoint_resume_and_errors(tmp_path, data_dir):
     assert s2["step"] == 9
 
     # A checkpoint of another model size is refused with a clear message.
-    with pytest.raises(ckpt.CheckpointError, match="does not match|another denoiser"):
+    with pytest.raises(ckpt.CheckpointError, match="this model/config|another denoiser"):
         train_planner(_cfg(tmp_path, 12, ["denoiser.hidden=48"]), out, data_dir, resume=True,
                       progress=False)
 
@@ -117,9 +117,15 @@ def test_online_planner_react(tmp_path, data_dir):
     from humanx_jax.text import TextEncoder
     from train.planner import load_planner, train_planner
 
+    import jax
+
     out = tmp_path / "run"
     train_planner(_cfg(tmp_path, 3), out, data_dir, progress=False)
     planner, params, stats, _ = load_planner(out / "checkpoints")
+    # Three iterations leave the zero-initialised output layer nearly zero; perturb the weights
+    # so the sample depends on the noise, as a trained model's does.
+    params = jax.tree_util.tree_map(
+        lambda x: x + 0.05 * jax.random.normal(jax.random.PRNGKey(0), x.shape), params)
     enc = TextEncoder.load("minilm")
     actor = fk_motion(130, 7, offset=(1.0, 0.0), yaw0=np.pi)
     online = OnlinePlanner(planner, params, stats, enc.embed, seed=3)

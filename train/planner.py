@@ -138,17 +138,37 @@ def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
 # ----------------------------------------------------------------------------- statistics
 
 
-def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: int = 0):
-    """Per-feature mean/std over ground-truth windows of h+k frames (group-pooled std)."""
-    from humanx_jax.data.windows import compute_stats as pooled
+BINARY_GROUPS = ("foot_contact", "actor_contact", "field")
 
+
+def pooled_stats(z, floor: float = 1e-3):
+    """HumanML3D-style statistics: per-feature mean, one std per feature group of LAYOUT.
+
+    z: (N, D) features. Binary groups (contacts, interaction field) keep mean 0 and std 1.
+    Returns {"mean": (D,), "std": (D,)} float32.
+    """
+    z = np.asarray(z, np.float64)
+    mean = z.mean(0)
+    std = np.ones(z.shape[1])
+    for name in ("root_height", "root_yaw_vel", "root_vel", "local_pos", "local_vel", "rot6d",
+                 "actor_root", "actor_rot", "actor_root_vel", "actor_pos", "actor_vel"):
+        sl = getattr(rep.LAYOUT, name)
+        std[sl] = max(float(z[:, sl].std(0).mean()), floor)
+    for name in BINARY_GROUPS:
+        sl = getattr(rep.LAYOUT, name)
+        mean[sl], std[sl] = 0.0, 1.0
+    return {"mean": mean.astype(np.float32), "std": std.astype(np.float32)}
+
+
+def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: int = 0):
+    """Statistics over ground-truth windows of h+k frames of the training data."""
     win = planner.h + planner.k
     feat = jax.jit(lambda r, a: planner.featurise(r, a)[0])
     zs = []
     for i in range(max(1, windows // 256)):
         r, a, _ = data.batch(10_000_000 + seed * 1000 + i, 256)
         zs.append(np.asarray(feat(r[:, :win], a[:, :win])))
-    return pooled(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
+    return pooled_stats(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
 
 
 # ----------------------------------------------------------------------------- training step
