@@ -33,6 +33,7 @@ from humanx_jax import checkpoint as ckpt
 from humanx_jax import representation as rep
 from humanx_jax.config import Config, load_config, to_dict
 from humanx_jax.data import ik
+from humanx_jax.data import windows as windows_lib
 from humanx_jax.planner import diffusion
 from humanx_jax.planner.losses import planner_loss
 from humanx_jax.planner.model import Planner, denormalise, normalise
@@ -138,28 +139,6 @@ def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
 # ----------------------------------------------------------------------------- statistics
 
 
-BINARY_GROUPS = ("foot_contact", "actor_contact", "field")
-
-
-def pooled_stats(z, floor: float = 1e-3):
-    """HumanML3D-style statistics: per-feature mean, one std per feature group of LAYOUT.
-
-    z: (N, D) features. Binary groups (contacts, interaction field) keep mean 0 and std 1.
-    Returns {"mean": (D,), "std": (D,)} float32.
-    """
-    z = np.asarray(z, np.float64)
-    mean = z.mean(0)
-    std = np.ones(z.shape[1])
-    for name in ("root_height", "root_yaw_vel", "root_vel", "local_pos", "local_vel", "rot6d",
-                 "actor_root", "actor_rot", "actor_root_vel", "actor_pos", "actor_vel"):
-        sl = getattr(rep.LAYOUT, name)
-        std[sl] = max(float(z[:, sl].std(0).mean()), floor)
-    for name in BINARY_GROUPS:
-        sl = getattr(rep.LAYOUT, name)
-        mean[sl], std[sl] = 0.0, 1.0
-    return {"mean": mean.astype(np.float32), "std": std.astype(np.float32)}
-
-
 def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: int = 0):
     """Statistics over ground-truth windows of h+k frames of the training data."""
     win = planner.h + planner.k
@@ -168,7 +147,8 @@ def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: i
     for i in range(max(1, windows // 256)):
         r, a, _ = data.batch(10_000_000 + seed * 1000 + i, 256)
         zs.append(np.asarray(feat(r[:, :win], a[:, :win])))
-    return pooled_stats(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
+    stats = windows_lib.compute_stats(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
+    return {"mean": np.asarray(stats["mean"], np.float32), "std": np.asarray(stats["std"], np.float32)}
 
 
 # ----------------------------------------------------------------------------- training step
@@ -409,7 +389,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     t_start = time.time()
     last = {}
     bar = tqdm(total=total, initial=start_step, disable=not progress, desc="planner",
-               unit="it", dynamic_ncols=True)
+               unit="it", dynamic_ncols=True, mininterval=2.0)
     try:
         it = start_step
         while it < total and not stop["flag"]:
