@@ -80,6 +80,29 @@ def test_rotations_reproduce_joints(clips):
             assert err < 1e-3, (kind, err)
 
 
+def test_rotations_are_smooth(clips):
+    """Quaternions are sign-continuous and no joint turns more than 60 degrees in a frame
+    (a punch's elbow is the fastest, about 35); legs, spine and neck stay under 25."""
+    for (kind, seed), (clip, _) in clips.items():
+        for m in (clip.actor, clip.reactor):
+            q = m.rotations.astype(np.float64)
+            dots = np.sum(q[1:] * q[:-1], axis=-1)
+            assert dots.min() > 0.0, (kind, seed)
+            ang = np.degrees(2.0 * np.arccos(np.clip(dots, -1.0, 1.0))).max(axis=0)
+            assert ang.max() < 60.0, (kind, seed, ang.argmax(), ang.max())
+            assert ang[[0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 12, 15]].max() < 25.0, (kind, seed)
+
+
+def test_actor_initiates(clips):
+    """The actor starts moving (some joint 6 cm from its first-frame place) before the reactor."""
+    def onset(j):
+        moved = np.linalg.norm(j - j[:1], axis=-1).max(axis=1) > 0.06
+        return int(np.argmax(moved)) if moved.any() else len(j)
+    for (kind, seed), (clip, _) in clips.items():
+        a, r = onset(clip.actor.joints), onset(clip.reactor.joints)
+        assert a < r, (kind, seed, a, r)
+
+
 def test_rigid_bones_and_heights(clips):
     for (kind, seed), (clip, info) in clips.items():
         for (role, j), h in zip(_people(clip), info["heights"]):

@@ -156,6 +156,20 @@ def _keys(t, times, values):
     return out[:, 0] if flat else out
 
 
+def _keys_about(t, times, offsets, bump=(1.0, 0.6, 0.0)):
+    """Like :func:`_keys` for offsets (K, 3) from a joint, interpolated as seen from the joint
+    (see :func:`_blend_about`), so hand keyframes swing round the shoulder. -> (T, 3)."""
+    times = np.asarray(times, np.float64)
+    vals = np.asarray(offsets, np.float64)
+    if len(times) == 1:
+        return np.broadcast_to(vals[0], (len(t), 3)).copy()
+    k = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+    span = np.maximum(times[k + 1] - times[k], 1e-6)
+    u = _smooth((t - times[k]) / span)[:, None]
+    b = np.broadcast_to(_unit(np.asarray(bump, np.float64)), (len(t), 3))
+    return _blend_about(np.zeros((len(t), 3)), vals[k], vals[k + 1], u, b)
+
+
 def _unit(v):
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
@@ -191,18 +205,29 @@ def _horizontal(v):
     return out
 
 
-def _two_bone(root, target, pole, l1, l2, reach=0.995):
+def _two_bone(root, target, pole, l1, l2, reach=0.995, soft=None, pole2=None):
     """Analytic two-bone IK.
 
     root, target, pole: (T, 3) (pole: the direction the middle joint is pushed away from the
-    root-target line); l1, l2: bone lengths. The target is clamped to ``reach`` of full length.
+    root-target line); l1, l2: bone lengths. The target distance is clamped to ``reach`` of the
+    full length; with ``soft`` (a fraction < reach) distances beyond ``soft`` saturate smoothly
+    towards ``reach`` instead (no snap to a straight limb when a target runs out of reach).
+    pole2: (T, 3) secondary pole that takes over where ``pole`` is nearly along the limb.
     Returns (mid (T,3), end (T,3), hinge (T,3) unit normal of the limb plane).
     """
     d = target - root
     dist = np.linalg.norm(d, axis=-1, keepdims=True)
     u = d / np.maximum(dist, 1e-9)
-    dc = np.clip(dist, abs(l1 - l2) + 1e-4, reach * (l1 + l2))
+    full = l1 + l2
+    if soft is not None:
+        d0, d1 = soft * full, reach * full
+        over = np.maximum(dist - d0, 0.0)
+        dist = np.where(dist > d0, d0 + (d1 - d0) * (1.0 - np.exp(-over / (d1 - d0))), dist)
+    dc = np.clip(dist, abs(l1 - l2) + 1e-4, reach * full)
     p = pole - np.sum(pole * u, axis=-1, keepdims=True) * u
+    if pole2 is not None:
+        q = pole2 - np.sum(pole2 * u, axis=-1, keepdims=True) * u
+        p = p + np.clip(0.6 - np.linalg.norm(p, axis=-1, keepdims=True), 0.0, None) * _unit(q)
     bad = np.linalg.norm(p, axis=-1) < 1e-6
     if np.any(bad):  # pole parallel to the limb: any perpendicular
         alt = np.cross(u[bad], np.array([0.0, 0.0, 1.0]))
@@ -605,9 +630,13 @@ class _Body:
         else:
             tgt = self.look_target
         v = np.einsum("tji,tj->ti", rot[:, _SPINE3], tgt - pos[:, _NECK])
-        yaw = np.clip(np.arctan2(v[:, 1], v[:, 0]), -1.2, 1.2) * self.look_w
-        pitch = np.clip(np.arctan2(-v[:, 2], np.hypot(v[:, 0], v[:, 1])), -0.5, 0.7) * self.look_w
-        pitch = pitch + self.head_pitch
+        raw = np.arctan2(v[:, 1], v[:, 0])
+        # Targets behind the chest fade out (no jump where arctan2 wraps at +-pi).
+        lw = self.look_w * _smooth((np.pi - np.abs(raw)) / (np.pi - 1.2))
+        yaw = np.clip(raw, -1.2, 1.2) * lw
+        pitch = np.clip(np.arctan2(-v[:, 2], np.hypot(v[:, 0], v[:, 1])), -0.5, 0.7) * lw
+        yaw = gaussian_filter1d(yaw, 2.0, mode="nearest")      # heads turn, they do not snap
+        pitch = gaussian_filter1d(pitch, 2.0, mode="nearest") + self.head_pitch
         ang[:, 0] = np.stack([0.6 * yaw, 0.5 * pitch, np.zeros(T)], -1)
         ang[:, 1] = np.stack([0.4 * yaw, 0.5 * pitch, np.zeros(T)], -1)
         # Collars lift a little when the hand goes above the shoulder.
@@ -628,9 +657,14 @@ class _Body:
             if self.arm_target[k] is None:
                 target, pole = default, pole_def
             else:
-                target = default * (1.0 - w) + self.arm_target[k] * w
+                bump = _unit(f + l * (_SIGN[k] * 0.6))
+                target = _blend_about(sh0, default, self.arm_target[k], w, bump)
                 task_pole = pole_def if self.arm_pole[k] is None else self.arm_pole[k]
                 pole = _unit(pole_def * (1.0 - w) + task_pole * w)
+            # Never fold the arm completely (the wrist stays >= 0.35 arm lengths away).
+            rel = target - sh0
+            r = np.linalg.norm(rel, axis=-1, keepdims=True)
+            target = sh0 + rel / np.maximum(r, 1e-9) * np.maximum(r, 0.35 * la)
             elev = 0.28 * np.clip((target[:, 2] - sh0[:, 2]) / la + 0.15, 0.0, 1.0)
             ang[:, 2 + k, 2] = _SIGN[k] * elev
             targets.append(target)
@@ -644,7 +678,9 @@ class _Body:
             rot[:, col] = rot[:, _SPINE3] @ mats[:, 2 + k]
             pos[:, sh] = pos[:, col] + _apply(rot[:, col], off[sh])
             l1, l2 = np.linalg.norm(off[el]), np.linalg.norm(off[wr])
-            mid, end, hinge = _two_bone(pos[:, sh], targets[k], poles[k], l1, l2)
+            pole2 = _unit(l * (_SIGN[k] * 1.0) - _UP * 0.7 - f * 0.3)   # out, down, back
+            mid, end, hinge = _two_bone(pos[:, sh], targets[k], poles[k], l1, l2,
+                                        reach=0.995, soft=0.93, pole2=pole2)
             rot[:, sh], rot[:, el] = _limb_rotations(pos[:, sh], mid, end, hinge, _ARM_REST[k])
             rot[:, wr] = rot[:, el]
             pos[:, el] = pos[:, sh] + _apply(rot[:, sh], off[el])
@@ -680,6 +716,21 @@ def _support_path(t, center, yaw, steps):
     knots = np.unique(np.asarray(knots))
     out = np.stack([np.interp(np.arange(T), knots, center[knots, i]) for i in (0, 1)], -1)
     return out, np.interp(np.arange(T), knots, yaw[knots])
+
+
+def _blend_about(center, a, b, w, bump):
+    """Blend two points as seen from ``center``: directions by normalised lerp, distances
+    linearly, so a hand going from hanging to raised swings round the shoulder instead of
+    cutting through it. When the two directions are far apart the path bulges towards
+    ``bump`` (a unit direction, e.g. forward-and-out), which also keeps opposite directions
+    well defined. center, a, b, bump: (T, 3); w: (T, 1) in [0, 1]. -> (T, 3)."""
+    ra, rb = a - center, b - center
+    la = np.linalg.norm(ra, axis=-1, keepdims=True)
+    lb = np.linalg.norm(rb, axis=-1, keepdims=True)
+    ua, ub = ra / np.maximum(la, 1e-9), rb / np.maximum(lb, 1e-9)
+    apart = np.clip(0.3 - np.sum(ua * ub, axis=-1, keepdims=True), 0.0, None)
+    d = (1.0 - w) * ua + w * ub + (4.0 * w * (1.0 - w)) * apart * bump
+    return center + _unit(d) * ((1.0 - w) * la + w * lb)
 
 
 def _fk(rot, root, off):
@@ -1207,9 +1258,12 @@ def _kind_walk_together(sc: _Scene):
     A.solve_torso()
     B.solve_torso()
     for body, partner in ((A, B), (B, A)):
-        ahead = body.joints[:, _NECK] + body.fwd * 3.0 + 0.05 * _UP
-        tg = sc.u(0.8, max(1.0, t_end - 1.5))
-        g = _window(t, tg, tg + 0.3, tg + 0.6, tg + 0.9)[:, None] * sc.u(0.0, 1.0)
+        # Look ahead, with a glance at the partner (both look points at the same distance,
+        # so the head turns at an even rate).
+        dist = np.linalg.norm(partner.joints[:, _HEAD] - body.joints[:, _NECK], axis=-1)
+        ahead = body.joints[:, _NECK] + body.fwd * dist[:, None] + 0.03 * _UP
+        tg = sc.u(0.8, max(1.0, t_end - 2.0))
+        g = _window(t, tg, tg + 0.4, tg + 0.8, tg + 1.2)[:, None] * sc.u(0.0, 1.0)
         body.look_target = ahead * (1 - g) + partner.joints[:, _HEAD] * g
     A.solve_upper()
     B.solve_upper()
@@ -1285,7 +1339,7 @@ def _kind_dance_mirror(sc: _Scene):
             times.append(keys[-1][0] + 2 * beat)
             locs.append((0.2, 0.2, -0.3))
             ws.append(0.0)
-            loc = _keys(t, times, np.array(locs) * body.s) * np.array([1.0, _SIGN[k], 1.0])
+            loc = _keys_about(t, times, np.array(locs) * body.s) * np.array([1.0, _SIGN[k], 1.0])
             w = _keys(t, [times[0] - 0.5 * beat] + times, [0.0] + ws)
             tgt = body.local_point(body.shoulder(k), loc)
             body.set_arm(k, tgt, w, pole_local=(-0.3, 1.0, -0.6))
@@ -1312,9 +1366,9 @@ def _kind_dodge_punch(sc: _Scene):
     t_guard = t0 + sc.u(0.0, 0.2)
     tw = t_guard + sc.u(0.4, 0.7)
     wind = sc.u(0.28, 0.42)
-    punch = sc.u(0.13, 0.2)
+    punch = sc.u(0.16, 0.24)
     t_dodge = tw + delay
-    dodge_dur = sc.u(0.18, 0.26)
+    dodge_dur = sc.u(0.22, 0.3)
     wind = max(wind, t_dodge + dodge_dur - 0.02 - punch - tw)
     t_hit = tw + wind + punch
     t_back = t_hit + sc.u(0.05, 0.12)
@@ -1362,11 +1416,14 @@ def _kind_dodge_punch(sc: _Scene):
         guards.append(A.local_point(sh, np.array([0.26, -_SIGN[k] * 0.12, 0.02]) * A.s))
         A.set_arm(k, guards[k], guard_w, pole_local=(-0.2, 0.6, -1.0))
     sh = A.shoulder(1)
-    chamber = A.local_point(sh, np.array([0.1, 0.02, -0.05]) * A.s)
+    chamber = A.local_point(sh, np.array([0.17, 0.07, -0.06]) * A.s)
     extend = 1.0
     info_min = None
     for _ in range(6):
-        goal = sh + (head[None] - sh) * extend
+        to_head = head[None] - sh
+        reach = np.minimum(np.linalg.norm(to_head, axis=-1, keepdims=True) * extend,
+                           A.arm_length(1))
+        goal = sh + _unit(to_head) * reach      # towards where the head was, up to arm's reach
         w_ch = _window(t, tw, tw + wind, tw + wind, tw + wind + 0.01)[:, None]
         w_pu = _window(t, tw + wind, t_hit, t_back, t_back + 0.3)[:, None]
         tgt = guards[1] * (1 - w_ch - w_pu) + chamber * w_ch + goal * w_pu
@@ -1535,8 +1592,11 @@ def _local_quats(rot):
     for j in range(1, NUM_JOINTS):
         loc[:, j] = np.swapaxes(rot[:, PARENTS[j]], -1, -2) @ rot[:, j]
     T = rot.shape[0]
-    q = _bucketed(_matrix_to_quat_jit, loc.reshape(T * NUM_JOINTS, 3, 3))
-    return q.reshape(T, NUM_JOINTS, 4)
+    q = _bucketed(_matrix_to_quat_jit, loc.reshape(T * NUM_JOINTS, 3, 3)).reshape(T, NUM_JOINTS, 4)
+    # Sign-continuous over time (q and -q are the same rotation; no flips between frames).
+    flips = np.where(np.sum(q[1:] * q[:-1], axis=-1) < 0.0, -1.0, 1.0)
+    q[1:] *= np.cumprod(flips, axis=0)[..., None]
+    return q
 
 
 def _check(kind, ja, jb, info) -> str | None:
