@@ -1360,7 +1360,7 @@ def _kind_dance_mirror(sc: _Scene):
 
 def _kind_dodge_punch(sc: _Scene):
     rng = sc.rng
-    D = sc.u(0.72, 0.85) * sc.sm
+    D = sc.u(0.62, 0.74) * sc.sm
     fa, fr, t0, mode = _face_prelude(sc, D, max_time=1.6)
     delay = sc.u(0.2, 0.32)
     t_guard = t0 + sc.u(0.0, 0.2)
@@ -1381,7 +1381,14 @@ def _kind_dodge_punch(sc: _Scene):
     elif style == "sway_back":
         fr.walk_to(t_dodge + 0.05, (D + sc.u(0.2, 0.3), 0.0), np.pi,
                    _sample_gait(rng, sc.sr, fast=True))
-    t_end = t_recover + sc.u(1.2, 1.8)
+    # The actor lunges: the foot opposite the punching hand steps in with the punch, then back.
+    c0, y0 = fa.center()
+    fwd0 = np.array([math.cos(y0), math.sin(y0)])
+    lunge_gait = _sample_gait(rng, sc.sa, fast=True)
+    fa.step(0, tw + wind - 0.1, punch + 0.12, c0 + fwd0 * sc.u(0.3, 0.45) * sc.sa, y0,
+            lunge_gait, heel=0.06)
+    t_end = fa.step(0, t_recover, sc.u(0.3, 0.4), c0, y0, lunge_gait, heel=0.06)
+    t_end = max(t_recover, t_end) + sc.u(0.9, 1.5)
     A, B = sc.bodies(fa, fr, t_end)
     t = sc.t
     dw = _window(t, t_dodge, t_dodge + dodge_dur, t_hit + 0.2, t_recover + 0.3)
@@ -1392,9 +1399,9 @@ def _kind_dodge_punch(sc: _Scene):
         B.drop += sc.u(0.03, 0.06) * B.s * dw
     elif style == "duck":
         B.drop += sc.u(0.2, 0.28) * B.s * dw
-        B.pitch += sc.u(0.25, 0.4) * dw
-        B.spine[:, 1] += sc.u(0.25, 0.4) * dw
-        B.shift[:, 0] -= 0.06 * B.s * dw
+        B.pitch += sc.u(0.15, 0.25) * dw
+        B.spine[:, 1] += sc.u(0.15, 0.3) * dw
+        B.shift[:, 0] -= 0.12 * B.s * dw      # duck down and back, away from the fists
     elif style == "sway_back":
         B.spine[:, 1] -= sc.u(0.3, 0.45) * dw
         B.shift[:, 0] -= sc.u(0.05, 0.08) * B.s * dw
@@ -1429,7 +1436,7 @@ def _kind_dodge_punch(sc: _Scene):
         tgt = guards[1] * (1 - w_ch - w_pu) + chamber * w_ch + goal * w_pu
         A.set_arm(1, tgt, guard_w, pole_local=(-0.2, 0.6, -1.0))
         A.solve_upper()
-        gap = np.linalg.norm(A.joints[:, 21] - B.joints[:, _HEAD], axis=-1)
+        gap = np.linalg.norm(A.joints[:, 20:22] - B.joints[:, None, _HEAD], axis=-1)
         info_min = float(gap.min())
         if info_min > PUNCH_CLEARANCE + 0.03:
             break
