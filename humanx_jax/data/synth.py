@@ -58,10 +58,11 @@ FPS = 30.0
 KINDS: tuple[str, ...] = (
     "handshake", "high_five", "wave_back", "hug", "push", "pull_by_hand", "bow",
     "walk_together", "dance_mirror", "dodge_punch", "pass_object", "sit_beside",
+    "follow", "back_away", "point_and_look",
 )
 # Kinds in which the two people face each other during the interaction.
 FACE_TO_FACE = frozenset({"handshake", "high_five", "wave_back", "hug", "push", "pull_by_hand",
-                          "bow", "dance_mirror", "dodge_punch", "pass_object"})
+                          "bow", "dance_mirror", "dodge_punch", "pass_object", "back_away"})
 # Kinds in which one wrist of each person meets the other's (< 8 cm) at the contact frames.
 HAND_CONTACT = frozenset({"handshake", "high_five", "pass_object", "pull_by_hand"})
 HEIGHT_RANGE = (1.5, 1.9)          # standing height (sole to crown), metres
@@ -389,7 +390,7 @@ class _Feet:
                     t = self.step(1 - lead, t, gait.swing * 0.9, ck, yk, gait, heel=0.05) + gait.ds
                 self.next_side = None
                 return t - gait.ds
-            n = max(1, math.ceil(dist / gait.step_len), math.ceil(abs(dy) / 0.6))
+            n = max(1, math.ceil(dist / gait.step_len), math.ceil(abs(dy) / 0.9))
             yaws = [y0 + dy * k / n for k in range(1, n + 1)]
             tail_turn = None
         if lead is None:
@@ -1567,12 +1568,166 @@ def _kind_sit_beside(sc: _Scene):
     return A, B, texts, {"contact": contact, "mode": "side_by_side", "hand_pairs": []}
 
 
+def _kind_follow(sc: _Scene):
+    rng = sc.rng
+    D = sc.u(1.2, 1.8)
+    fa, fr, t0, mode = _face_prelude(sc, D, max_time=0.8)
+    tb = t0 + sc.u(0.1, 0.3)
+    nb, fb = sc.u(1.0, 2.0), sc.u(1.6, 2.2)
+    t_beck = tb + 0.4 + nb / fb
+    turn = rng.choice([-1.0, 1.0]) * sc.u(1.6, np.pi)
+    L = sc.u(1.5, 2.4)
+    end_a = L * np.array([math.cos(turn), math.sin(turn)])
+    t_walk = t_beck - sc.u(0.0, 0.3)
+    t_turned = fa.walk_to(t_walk, (0.0, 0.0), turn, sc.gait_a)     # turn round first
+    ta = fa.walk_to(t_turned + sc.gait_a.ds, end_a, turn, sc.gait_a, face="travel")
+    # The reactor follows after the delay and stops behind the actor.
+    gap = sc.u(0.9, 1.3)
+    start_r = np.array([D, 0.0])
+    to_end = end_a - start_r
+    end_r = end_a - _unit(to_end) * gap
+    yaw_r = math.atan2(to_end[1], to_end[0])
+    gr = sc.gait_r
+    gr.swing, gr.ds = sc.gait_a.swing, sc.gait_a.ds
+    gr.step_len = min(gr.step_len, sc.gait_a.step_len * 1.05)
+    tr = fr.walk_to(t_turned + sc.u(0.1, 0.3) + sc.delay, end_r, yaw_r, gr, face="travel")
+    t_end = max(ta, tr) + sc.u(0.6, 1.0)
+    A, B = sc.bodies(fa, fr, t_end)
+    t = sc.t
+    A.solve_torso()
+    B.solve_torso()
+    sh = A.shoulder(1)
+    base = A.local_point(sh, np.array([0.3, 0.08, -0.12]) * A.s)
+    f, l = A.chest_frame()
+    osc = 0.08 * A.s * np.sin(2 * np.pi * fb * (t - tb - 0.4)) * \
+        _window(t, tb + 0.3, tb + 0.5, t_beck - 0.2, t_beck)
+    target = base - f * osc[:, None] + _UP * (0.5 * osc[:, None])
+    A.set_arm(1, target, _window(t, tb, tb + 0.4, t_beck, t_beck + 0.5), pole_local=(-0.3, 0.6, -1.0))
+    _look_at_each_other(A, B)
+    ahead = A.joints[:, _NECK] + A.fwd * 2.0
+    g = _ramp(t, t_walk, t_walk + 0.6)[:, None] * sc.u(0.6, 1.0)
+    A.look_target = A.look_target * (1 - g) + ahead * g
+    A.solve_upper()
+    B.solve_upper()
+    texts = [
+        "One person waves the other over and walks away, and the other follows.",
+        "A person beckons with the {hand} hand, then turns and walks off; the other person follows.",
+        "Someone signals the other to come along and leads the way.",
+        "The first person gestures to follow and walks away, and the second person walks after them.",
+        "One person calls the other with a hand gesture and the other person follows behind.",
+        "A person turns and leaves after beckoning, and the other person goes after them.",
+    ]
+    contact = _window(t, t_walk + sc.delay + 0.3, t_walk + sc.delay + 0.5, tr - 0.3, tr) > 0.5
+    if not contact.any():
+        contact = t > t_walk
+    return A, B, texts, {"contact": contact, "mode": mode, "hand_pairs": []}
+
+
+def _kind_back_away(sc: _Scene):
+    rng = sc.rng
+    D0 = sc.u(1.1, 1.5)
+    fa, fr, t0, mode = _face_prelude(sc, D0, max_time=1.0)
+    t1 = t0 + sc.u(0.1, 0.4)
+    dist = sc.u(0.9, 1.6)
+    ga = _sample_gait(rng, sc.sa)
+    ga.step_len = sc.u(0.3, 0.42) * sc.sa
+    ga.swing, ga.ds = sc.u(0.42, 0.5), sc.u(0.12, 0.2)
+    drift = sc.u(-0.25, 0.25) * dist
+    ta = fa.walk_to(t1, (dist, drift), 0.0, ga)
+    gr = _sample_gait(rng, sc.sr)
+    gr.step_len = sc.u(0.28, 0.38) * sc.sr
+    shrink = sc.u(0.1, 0.35)
+    tr0 = t1 + sc.delay
+    tr = fr.walk_to(tr0, (D0 + dist - shrink, drift), np.pi + sc.u(-0.2, 0.2), gr)
+    t_end = max(ta, tr) + sc.u(0.8, 1.4)
+    A, B = sc.bodies(fa, fr, t_end)
+    t = sc.t
+    A.spine[:, 1] += sc.u(0.05, 0.12) * _window(t, t1, t1 + 0.5, ta, ta + 0.6)
+    B.spine[:, 1] -= sc.u(0.05, 0.15) * _window(t, tr0, tr0 + 0.4, tr, tr + 0.8)
+    A.solve_torso()
+    B.solve_torso()
+    wa = _window(t, t1, t1 + 0.5, ta, ta + 0.7)
+    wb = _window(t, tr0, tr0 + 0.35, tr + 0.2, tr + 0.9)
+    fists = rng.random() < 0.5
+    for k in (0, 1):
+        if fists:
+            loc_a = np.array([0.22, -0.1, -0.12])
+        else:
+            loc_a = np.array([0.1, 0.28, -0.38])   # arms held out from the sides
+        A.set_arm(k, A.local_point(A.shoulder(k), loc_a * A.s * np.array([1, _SIGN[k], 1])), wa,
+                  pole_local=(-0.4, 0.8, -0.8))
+        loc_b = np.array([sc.u(0.25, 0.35), 0.1, sc.u(-0.1, 0.05)]) * B.s * np.array([1, _SIGN[k], 1])
+        B.set_arm(k, B.local_point(B.shoulder(k), loc_b), wb, pole_local=(-0.3, 0.6, -1.0))
+    _look_at_each_other(A, B)
+    A.solve_upper()
+    B.solve_upper()
+    texts = [
+        "One person walks towards the other, who backs away.",
+        "A person advances threateningly and the other person retreats step by step.",
+        "Someone moves aggressively towards the other, who raises both hands and steps back.",
+        "The first person approaches and the second person walks backwards to keep away.",
+        "One person closes in on the other; the other holds up the hands and backs off.",
+        "As one person comes closer, the other person steps backwards defensively.",
+    ]
+    return A, B, texts, {"contact": wb > 0.999, "mode": mode, "hand_pairs": []}
+
+
+def _kind_point_and_look(sc: _Scene):
+    rng = sc.rng
+    D = sc.u(1.0, 2.0)
+    fa, fr, t0, mode = _face_prelude(sc, D, max_time=1.5)
+    tp = t0 + sc.u(0.2, 0.5)
+    dp = sc.u(0.4, 0.6)
+    hold = sc.u(1.2, 2.0)
+    # A point in the distance on the actor's right (the pointing hand's side), beside or
+    # behind the reactor.
+    phi = -sc.u(0.6, 2.2)
+    far = sc.u(3.0, 5.0) * np.array([math.cos(phi), math.sin(phi), 0.0])
+    far[2] = sc.u(0.3, 1.8)
+    tr = tp + sc.delay + sc.u(0.1, 0.3)
+    # The reactor turns its body part of the way when the point is well behind it.
+    to_far = far[:2] - np.array([D, 0.0])
+    ang = _wrap(math.atan2(to_far[1], to_far[0]) - np.pi)
+    body_turn = 0.6 * ang if abs(ang) > 1.0 else 0.0
+    t_back = tp + dp + hold
+    if body_turn:
+        fr.walk_to(tr + 0.2, (D, 0.0), np.pi + body_turn, sc.gait_r)
+        fr.walk_to(t_back + sc.delay + 0.3, (D, 0.0), np.pi, sc.gait_r)
+    t_end = t_back + sc.delay + sc.u(1.3, 2.0)
+    A, B = sc.bodies(fa, fr, t_end)
+    t = sc.t
+    A.solve_torso()
+    B.solve_torso()
+    sh = A.shoulder(1)
+    aim = sh + _unit(far[None] - sh) * (0.97 * A.arm_length(1))
+    wa = _window(t, tp, tp + dp, t_back, t_back + 0.6)
+    A.set_arm(1, aim, wa, pole_local=(-0.2, 0.5, -1.0))
+    _look_at_each_other(A, B)
+    ga = _window(t, tp - 0.1, tp + dp * 0.8, t_back - 0.6, t_back)[:, None]
+    gb = _window(t, tr, tr + 0.5, t_back + sc.delay, t_back + sc.delay + 0.5)[:, None]
+    farT = np.broadcast_to(far, (A.T, 3))
+    A.look_target = A.look_target * (1 - ga) + farT * ga
+    B.look_target = B.look_target * (1 - gb) + farT * gb
+    A.solve_upper()
+    B.solve_upper()
+    texts = [
+        "One person points somewhere and the other turns to look.",
+        "A person points with the {hand} hand and the other person looks in that direction.",
+        "Someone points at something in the distance and the other person turns round to see it.",
+        "The first person points to the side; the second person follows the gesture with their eyes.",
+        "One person shows the other something by pointing, and the other looks over there.",
+        "A person raises an arm to point, and the other person turns the head to look.",
+    ]
+    return A, B, texts, {"contact": gb[:, 0] > 0.999, "mode": mode, "hand_pairs": []}
+
+
 _KIND_FN = {
     "handshake": _kind_handshake, "high_five": _kind_high_five, "wave_back": _kind_wave_back,
     "hug": _kind_hug, "push": _kind_push, "pull_by_hand": _kind_pull_by_hand, "bow": _kind_bow,
     "walk_together": _kind_walk_together, "dance_mirror": _kind_dance_mirror,
     "dodge_punch": _kind_dodge_punch, "pass_object": _kind_pass_object,
-    "sit_beside": _kind_sit_beside,
+    "sit_beside": _kind_sit_beside, "follow": _kind_follow, "back_away": _kind_back_away,
+    "point_and_look": _kind_point_and_look,
 }
 assert set(_KIND_FN) == set(KINDS)
 
