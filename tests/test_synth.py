@@ -71,9 +71,12 @@ def test_deterministic_and_seed_dependent():
 
 
 def test_rotations_reproduce_joints(clips):
-    """Local rotations + scaled rest offsets through skeleton.forward_kinematics = joints."""
-    for kind in ("hug", "sit_beside", "dodge_punch"):
-        clip, _ = clips[(kind, 0)]
+    """Local rotations + scaled rest offsets through skeleton.forward_kinematics = joints,
+    for right-handed and mirrored (left-handed) clips."""
+    picked = [next(v for v in clips.values() if v[1]["hand"] == h) for h in ("right", "left")]
+    picked.append(clips[("sit_beside", 0)])
+    for clip, info in picked:
+        kind = info["kind"]
         for m in (clip.actor, clip.reactor):
             pos, _ = S.forward_kinematics(m.rotations, m.joints[:, 0], S.rest_offsets(m.scale))
             err = np.abs(np.asarray(pos) - m.joints).max()
@@ -130,6 +133,16 @@ def test_feet_on_the_floor_and_no_skating(clips):
             assert step[low_slow].mean() * 1000.0 < 5.0, (kind, role)
             # And the pelvis stays well above the floor, even in squats.
             assert j[:, 0, 2].min() > 0.3, (kind, role)
+            # Knees bend forward: the knee sits in front of the hip-ankle line (along the foot).
+            for hip, knee, ank, foot in ((1, 4, 7, 10), (2, 5, 8, 11)):
+                u = j[:, ank] - j[:, hip]
+                u /= np.linalg.norm(u, axis=-1, keepdims=True)
+                off = j[:, knee] - j[:, hip]
+                off -= np.sum(off * u, -1, keepdims=True) * u
+                toe = j[:, foot] - j[:, ank]
+                toe[:, 2] = 0.0
+                toe /= np.linalg.norm(toe, axis=-1, keepdims=True)
+                assert np.sum(off * toe, -1).min() > 0.01, (kind, role)
 
 
 def test_numpy_skating_matches_ops(clips):

@@ -26,6 +26,21 @@ footsteps and keyframes):
   handshakes, high fives, passes and pulls; wrists go behind the partner's back in a hug; a push
   lands on the chest; a punch goes where the head was).
 
+Kinds (:data:`KINDS`, 15): handshake, high_five, wave_back, hug, push (the reactor stumbles
+back 1-3 steps), pull_by_hand, bow, walk_together, dance_mirror, dodge_punch (the actor lunges
+and punches at where the reactor's head was; the reactor leans, ducks, sways back or steps
+aside), pass_object, sit_beside (deep squat on the floor, no chair), follow, back_away,
+point_and_look.
+
+Guarantees (checked on every clip, tests/test_synth.py measures them): bone lengths constant;
+the lowest foot joint is on the floor (|z| < 1 cm) in every frame and never below -5 mm; foot
+skating well under 5 mm/frame (about 0.3 mm/frame on average); pelvises more than 0.3 m apart
+horizontally (0.2 m in hugs); in handshake / high_five / pass_object / pull_by_hand a wrist of
+each person comes within 8 cm of the other's; hug wrists end behind the partner's back; a push
+reaches the chest; a punch never comes within 10 cm of the head; face-to-face kinds
+(:data:`FACE_TO_FACE`) face each other; the actor moves first. A try that fails a check is
+redrawn from the next derived seed (rare: about 1 in 600).
+
 Randomised per clip: body heights (1.5-1.9 m, each person), distances, approach mode and
 direction, walking gait, timing, reaction delay, amplitudes, handedness (left-hand variants are
 exact mirror images of the right-hand ones, with the text's hand word swapped), and the world
