@@ -10,7 +10,7 @@ RUN=/tmp/planner_run
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader
 python3 -m humanx_jax.cli train planner --config default --out $RUN --max-seconds "$SECS" \
   --set planner_train.batch=256 --set planner_train.lr=4e-4 \
-  --set "planner_train.phase_steps=[3000,1500,1500]" --set planner_train.log_every=100 \
+  --set "planner_train.phase_steps=[5000,2500,2500]" --set planner_train.log_every=100 \
   --set planner_train.val_every=500 --set planner_train.ckpt_every=1000 2>&1 | tr '\r' '\n' \
   | grep -v "it/s\]$" > "$OUT/train.log"
 tail -3 "$OUT/train.log"

@@ -36,7 +36,7 @@ from humanx_jax.data import ik
 from humanx_jax.data import windows as windows_lib
 from humanx_jax.planner import diffusion
 from humanx_jax.planner.losses import planner_loss
-from humanx_jax.planner.model import Planner, denormalise, normalise
+from humanx_jax.planner.model import HIST_CLIP, Planner, denormalise, normalise
 
 CKPT_VERSION = 1
 
@@ -198,9 +198,18 @@ def make_group_step(planner: Planner, tx, cfg: Config):
             q_fut = jax.lax.dynamic_slice_in_dim(rot, start + h, k, axis=1)
             r_win = jnp.concatenate([hist_r, r_fut], axis=1)
             q_win = jnp.concatenate([hist_q, q_fut], axis=1)
+            # History features: the history actually used (ground truth or the model's rollout)
+            # with the real actor. Target: the ground-truth future in the ground-truth history's
+            # canonical frame, i.e. the data's continuation re-anchored to wherever the reactor
+            # is (as DART-style scheduled training does). Re-canonicalising the raw ground-truth
+            # future against a drifted rollout would put a jump into the target instead, and
+            # that feedback made training diverge.
             z, tr = rep.canonicalise(r_win, a_win, q_win, rcfg)
-            zn = normalise(z, stats)
-            hist_n, target_n = zn[:, :h], zn[:, h:]
+            r_gt = jax.lax.dynamic_slice_in_dim(reactor, start, h + k, axis=1)
+            q_gt = jax.lax.dynamic_slice_in_dim(rot, start, h + k, axis=1)
+            z_gt, _ = rep.canonicalise(r_gt, a_win, q_gt, rcfg)
+            hist_n = jnp.clip(normalise(z[:, :h], stats), -HIST_CLIP, HIST_CLIP)
+            target_n = normalise(z_gt[:, h:], stats)
             rng, kt, kn, km, ks, ku = jax.random.split(rng, 6)
             t = jax.random.randint(kt, (b,), 0, steps)
             noise = jax.random.normal(kn, target_n.shape)

@@ -19,6 +19,9 @@ from humanx_jax.planner import diffusion
 from humanx_jax.planner.denoiser import Denoiser, init_denoiser
 
 
+HIST_CLIP = 10.0  # normalised history features are clipped to +-HIST_CLIP (robust to bad rollouts)
+
+
 def normalise(z, stats):
     """z: (..., D); stats: {"mean": (D,), "std": (D,)}."""
     return (z - stats["mean"]) / stats["std"]
@@ -31,6 +34,11 @@ def denormalise(z, stats):
 @dataclasses.dataclass(frozen=True, eq=False)
 class Planner:
     cfg: Config
+
+    def __post_init__(self):
+        # Build the static pieces now, outside any jit trace (a cached value created while
+        # tracing would leak a tracer).
+        _ = self.module, self.schedule
 
     @property
     def h(self) -> int:
@@ -77,8 +85,8 @@ class Planner:
         all in world coordinates, and z (B, h+k, D) the denormalised full window features.
         """
         z_hist, transform = self.featurise(reactor_hist, actor_hist, reactor_rot_hist)
-        fut_n = self.sample_normalised(params, normalise(z_hist, stats), text, has_text, rng,
-                                       guidance)
+        hist_n = jnp.clip(normalise(z_hist, stats), -HIST_CLIP, HIST_CLIP)
+        fut_n = self.sample_normalised(params, hist_n, text, has_text, rng, guidance)
         z_full = jnp.concatenate([z_hist, denormalise(fut_n, stats)], axis=1)
         r, a, q = rep.recover(z_full, transform, cfg=self.cfg.representation)
         return {"reactor": r[:, self.h:], "actor": a[:, self.h:], "reactor_rot": q[:, self.h:],
