@@ -1378,7 +1378,8 @@ def _kind_dodge_punch(sc: _Scene):
     rng = sc.rng
     D = sc.u(0.62, 0.74) * sc.sm
     fa, fr, t0, mode = _face_prelude(sc, D, max_time=1.6)
-    delay = sc.u(0.2, 0.32)
+    delay = sc.u(0.2, 0.32)     # quick: the dodge must land before the punch does
+    sc.delay = delay
     t_guard = t0 + sc.u(0.0, 0.2)
     tw = t_guard + sc.u(0.4, 0.7)
     wind = sc.u(0.28, 0.42)
