@@ -16,14 +16,14 @@ ACTOR_COLOUR = "#1f77b4"    # blue
 REACTOR_COLOUR = "#d62728"  # red
 
 
-def _setup_axes(ax, centre, radius):
+def _setup_axes(ax, centre, radius, azim=-60.0):
     ax.set_xlim(centre[0] - radius, centre[0] + radius)
     ax.set_ylim(centre[1] - radius, centre[1] + radius)
     ax.set_zlim(0.0, 2.0)
     ax.set_box_aspect((1, 1, 2.0 / (2 * radius)))
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
-    ax.view_init(elev=15, azim=-60)
+    ax.view_init(elev=15, azim=azim)
 
 
 def _draw_person(ax, joints, colour, label=None):
@@ -54,12 +54,17 @@ def render_frames(people, colours, labels=None, caption: str = "", size=(480, 48
         np.median(allj.reshape(-1, 3)[:, :2], axis=0)
     span = np.ptp(allj.reshape(-1, 3)[:, :2], axis=0).max()
     radius = max(1.2, 0.6 * span + 0.3)
+    azim = -60.0
+    if len(people) > 1:  # look from the side of the line between the first two people
+        d = np.median(people[1][:, 0, :2] - people[0][:, 0, :2], axis=0)
+        if np.linalg.norm(d) > 1e-3:
+            azim = float(np.degrees(np.arctan2(d[1], d[0]))) - 90.0
     fig = plt.figure(figsize=(size[0] / 100, size[1] / 100), dpi=100)
     ax = fig.add_subplot(111, projection="3d")
     frames = []
     for t in range(0, people[0].shape[0], every):
         ax.cla()
-        _setup_axes(ax, centre, radius)
+        _setup_axes(ax, centre, radius, azim)
         for i, (p, c) in enumerate(zip(people, colours)):
             _draw_person(ax, p[t], c, labels[i] if labels else None)
         if labels:
