@@ -1,0 +1,144 @@
+"""train/brax_compat.py: the JAX shim for brax 0.14.2, and real Brax PPO runs on a tiny env."""
+
+from __future__ import annotations
+
+import functools
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from train import brax_compat
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _point_env():
+    """A pure-JAX brax Env (brax imported lazily, inside the tests)."""
+    from brax.envs import base
+
+    class PointMassEnv(base.Env):
+        """2-D point mass; action = velocity in [-1, 1]^2 (dt 0.1); reward = -distance to the
+        target (obs: position and target, each in [-1, 1]^2)."""
+
+        def reset(self, rng):
+            k1, k2 = jax.random.split(rng)
+            pos = jax.random.uniform(k1, (2,), minval=-1.0, maxval=1.0)
+            tgt = jax.random.uniform(k2, (2,), minval=-1.0, maxval=1.0)
+            obs = jnp.concatenate([pos, tgt])
+            zero = jnp.zeros(())
+            return base.State(pipeline_state=obs, obs=obs, reward=zero, done=zero,
+                              metrics={"dist": jnp.linalg.norm(pos - tgt)}, info={})
+
+        def step(self, state, action):
+            pos, tgt = state.obs[:2], state.obs[2:]
+            pos = jnp.clip(pos + 0.1 * jnp.clip(action, -1.0, 1.0), -2.0, 2.0)
+            dist = jnp.linalg.norm(pos - tgt)
+            obs = jnp.concatenate([pos, tgt])
+            return state.replace(pipeline_state=obs, obs=obs, reward=-dist,
+                                 metrics={**state.metrics, "dist": dist})
+
+        @property
+        def observation_size(self):
+            return 4
+
+        @property
+        def action_size(self):
+            return 2
+
+        @property
+        def backend(self):
+            return "jax"
+
+    return PointMassEnv()
+
+
+def test_shim_replicates_like_pmap_expects():
+    brax_compat.apply()
+    assert brax_compat.apply() == []  # idempotent: second call installs nothing
+    assert jax.device_put_replicated is brax_compat.device_put_replicated
+    devs = jax.local_devices()
+    tree = {"a": jnp.arange(6.0).reshape(2, 3), "b": (np.int32(7), jnp.ones((), jnp.uint32))}
+    out = jax.device_put_replicated(tree, devs)
+    n = len(devs)
+    assert out["a"].shape == (n, 2, 3) and out["b"][0].shape == (n,)
+    assert out["b"][0].dtype == jnp.int32 and out["b"][1].dtype == jnp.uint32
+    np.testing.assert_array_equal(np.asarray(out["a"][0]), np.arange(6.0).reshape(2, 3))
+    # one copy per device, each (1, ...) as brax's _unpmap reads it
+    shards = out["a"].addressable_shards
+    assert len(shards) == n and {s.device for s in shards} == set(devs)
+    np.testing.assert_array_equal(np.asarray(shards[0].data.squeeze(0)), np.asarray(tree["a"]))
+    # pmap consumes it
+    summed = jax.pmap(lambda t: t["a"].sum() + t["b"][0])(out)
+    np.testing.assert_allclose(np.asarray(summed), np.full(n, 15.0 + 7))
+    # sharded sibling
+    s = jax.device_put_sharded([jnp.full((3,), float(i)) for i in range(n)], devs)
+    assert s.shape == (n, 3)
+    np.testing.assert_array_equal(np.asarray(s[:, 0]), np.arange(n, dtype=np.float32))
+    with pytest.raises(ValueError, match="brax_compat"):
+        jax.device_put_replicated(tree, [])
+    with pytest.raises(ValueError, match="one shard per device"):
+        jax.device_put_sharded([jnp.ones(2)] * (n + 1), devs)
+
+
+PPO_KW = dict(num_timesteps=12_000, num_evals=4, episode_length=20, num_envs=16,
+              batch_size=16, num_minibatches=4, unroll_length=10, num_updates_per_batch=2,
+              learning_rate=3e-3, entropy_cost=1e-3, discounting=0.9, num_eval_envs=32,
+              reward_scaling=1.0, normalize_observations=False, seed=0)
+
+
+def _run_ppo(**overrides):
+    brax_compat.apply()
+    from brax.training.agents.ppo import networks as ppo_networks
+    from brax.training.agents.ppo import train as ppo
+
+    rewards = []
+    net = functools.partial(ppo_networks.make_ppo_networks,
+                            policy_hidden_layer_sizes=(32, 32),
+                            value_hidden_layer_sizes=(32, 32))
+    kw = dict(PPO_KW, **overrides)
+    make_policy, params, metrics = ppo.train(
+        environment=_point_env(), network_factory=net,
+        progress_fn=lambda step, m: rewards.append((step, float(m["eval/episode_reward"]))),
+        **kw)
+    return make_policy, params, rewards
+
+
+def test_ppo_reward_rises_on_point_mass():
+    make_policy, params, rewards = _run_ppo()
+    steps = [s for s, _ in rewards]
+    r = [v for _, v in rewards]
+    assert len(rewards) == PPO_KW["num_evals"] and steps[0] == 0 and steps[-1] >= 10_000
+    assert np.all(np.isfinite(r))
+    # measured (seed 0): -24.6 at step 0 (random policy), -10.1 after 13k env steps
+    assert r[-1] > r[0] + 6.0, rewards
+    # the returned params make a working policy
+    policy = make_policy(params, deterministic=True)
+    obs = jnp.array([0.5, 0.5, -0.5, -0.5])
+    act, _ = policy(obs, jax.random.PRNGKey(0))
+    assert act.shape == (2,)
+    assert float(act[0]) < 0 and float(act[1]) < 0, act  # heads towards the target
+
+
+def test_ppo_two_local_devices_subprocess():
+    """The multi-device (pmap over 2 local devices) path, in a fresh process."""
+    code = textwrap.dedent("""
+        import jax, numpy as np
+        assert jax.local_device_count() == 2, jax.local_devices()
+        from tests.test_brax_compat import _run_ppo
+        _, params, rewards = _run_ppo(num_timesteps=2000, num_evals=2, num_eval_envs=8)
+        assert all(np.isfinite(v) for _, v in rewards) and rewards[-1][0] >= 1000, rewards
+        print("OK", rewards)
+    """)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
+               JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO))
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "OK" in res.stdout

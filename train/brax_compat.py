@@ -1,0 +1,105 @@
+"""Compatibility between brax 0.14.2 and current JAX (0.10+): the one place for such shims.
+
+Why: brax 0.14.2's training loops (``brax.training.agents.ppo.train``, also apg/sac and
+``brax.training.pmap.bcast_local_devices``) place the training state on the local devices with
+``jax.device_put_replicated(tree, devices)`` before ``jax.pmap``-ing the training epoch. JAX
+removed ``jax.device_put_replicated`` in v0.10.0 (it is now only a deprecation stub that raises
+``AttributeError``), so PPO fails at start-up. Every other JAX API that brax 0.14.2's training
+code uses still exists in JAX 0.10.2 (checked attribute by attribute); this module shims the one
+that is gone, and its sibling ``jax.device_put_sharded`` (same removal, same recipe).
+
+Semantics kept from JAX's own implementation (``jax._src.api.device_put_replicated``): every
+leaf ``x`` of shape S becomes an array of shape ``(len(devices),) + S`` made of copies of ``x``
+stacked along a new leading axis, sharded over ``devices`` along that axis (one copy per
+device, ``NamedSharding(Mesh(devices, (axis,)), P(axis))``) -- the layout ``jax.pmap``
+expects for its mapped inputs, and what brax's ``_unpmap`` reads back
+(``x.addressable_shards[0].data.squeeze(0)``).
+
+Call :func:`apply` explicitly from training code before calling brax; it is idempotent and
+does nothing when JAX still has the functions. Nothing here patches at import time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+_REPLICATED_AXIS = "_device_put_replicated"
+_SHARDED_AXIS = "_device_put_sharded"
+
+
+def _has(name: str) -> bool:
+    # jax/__init__ raises AttributeError from its deprecation __getattr__ for removed names.
+    try:
+        getattr(jax, name)
+    except AttributeError:
+        return False
+    return True
+
+
+def _check_devices(devices, fn: str) -> list:
+    if not isinstance(devices, Sequence) or isinstance(devices, str) or len(devices) == 0:
+        raise ValueError(f"train/brax_compat.py: `devices` argument to {fn} must be a "
+                         f"non-empty sequence of jax devices, got {devices!r}")
+    return list(devices)
+
+
+def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
+    """Replicates a pytree onto ``devices`` along a new leading axis (pmap layout).
+
+    x: a pytree of arrays / scalars, each leaf of shape S.
+    devices: non-empty sequence of jax devices (e.g. ``jax.local_devices()[:n]``).
+    Returns the same pytree with each leaf of shape ``(len(devices),) + S``, slice ``i`` on
+    ``devices[i]``.
+    """
+    devs = _check_devices(devices, "device_put_replicated")
+    sharding = NamedSharding(Mesh(np.array(devs), (_REPLICATED_AXIS,)), PartitionSpec(_REPLICATED_AXIS))
+
+    def put(leaf):
+        leaf = jnp.asarray(leaf)
+        stacked = jnp.broadcast_to(leaf[None], (len(devs),) + leaf.shape)
+        return jax.device_put(stacked, sharding)
+
+    return jax.tree_util.tree_map(put, x)
+
+
+def device_put_sharded(shards: Sequence[Any], devices: Sequence[Any]) -> Any:
+    """Stacks a sequence of same-structure pytrees, shard ``i`` placed on ``devices[i]``.
+
+    shards: sequence of pytrees (len == len(devices)) whose matching leaves have equal shape S.
+    Returns one pytree with leaves of shape ``(len(devices),) + S``.
+    """
+    devs = _check_devices(devices, "device_put_sharded")
+    if not isinstance(shards, Sequence) or len(shards) != len(devs):
+        raise ValueError(f"train/brax_compat.py: device_put_sharded needs one shard per device "
+                         f"({len(devs)}), got {type(shards).__name__} of length "
+                         f"{len(shards) if isinstance(shards, Sequence) else '?'}")
+    sharding = NamedSharding(Mesh(np.array(devs), (_SHARDED_AXIS,)), PartitionSpec(_SHARDED_AXIS))
+
+    def put(*leaves):
+        arrs = [jnp.asarray(a) for a in leaves]
+        if any(a.shape != arrs[0].shape or a.dtype != arrs[0].dtype for a in arrs):
+            raise ValueError("train/brax_compat.py: device_put_sharded shards must have the "
+                             f"same shape and dtype, got {[(a.shape, a.dtype) for a in arrs]}")
+        return jax.device_put(jnp.stack(arrs), sharding)
+
+    return jax.tree_util.tree_map(put, *shards)
+
+
+def apply() -> list[str]:
+    """Installs the shims on the ``jax`` module where JAX lacks them. Idempotent.
+
+    Returns the names installed by this call ([] when nothing was missing or already applied).
+    """
+    installed = []
+    for name, fn in (("device_put_replicated", device_put_replicated),
+                     ("device_put_sharded", device_put_sharded)):
+        if not _has(name):
+            setattr(jax, name, fn)
+            installed.append(name)
+    return installed
