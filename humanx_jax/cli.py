@@ -46,11 +46,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="bvh | interhuman | interx-h5 | interx-skeleton | interx-smplx | npz (default: guess)")
     p.add_argument("--fps", type=float, default=None, help="source frame rate (overrides the header)")
     p.add_argument("--smplx-model", default=None, help="SMPL-X model folder (raw Inter-X only)")
+    p.add_argument("--clip", default=None, help="clip id inside a dataset root or an Inter-X h5")
     p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_convert"))
     p = dsub.add_parser("check", help="report frames, fps, height, floor, skating, round-trip error")
     p.add_argument("path", help="a motion file or a folder of them")
     p.add_argument("--format", default=None)
     p.add_argument("--fps", type=float, default=None)
+    p.add_argument("--clip", default=None, help="clip id inside a dataset root or an Inter-X h5")
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_check"))
 

@@ -83,8 +83,9 @@ def cmd_check(args):
     if (root / "index.json").exists():
         return _check_synth_folder(root, args)
     rows = []
+    kw = {"clip": args.clip} if getattr(args, "clip", None) else {}
     for f in _files(root):
-        item = load_any(f, format=args.format, fps=args.fps)
+        item = load_any(f, format=args.format, fps=args.fps, **kw)
         rows.append({"file": str(f), **check_item(item)})
     if args.json:
         print(json.dumps(rows, indent=1))
@@ -135,8 +136,9 @@ def cmd_convert(args):
     from humanx_jax.data.loaders import load_any
     from humanx_jax.motion import save_npz
 
-    kw = {"smplx_model": args.smplx_model} if args.smplx_model else {}
-    item = load_any(args.src, format=args.format, fps=args.fps, **kw)
+    kw = {"smplx_model": args.smplx_model, "clip": args.clip}
+    item = load_any(args.src, format=args.format, fps=args.fps,
+                    **{k: v for k, v in kw.items() if v is not None})
     save_npz(args.out, item)
     n = item.num_frames
     print(f"wrote {args.out}: {n} frames at 30 fps ({'two people' if hasattr(item, 'actor') else 'one person'})")
