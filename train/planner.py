@@ -71,38 +71,6 @@ def load_clips(cfg: Config, data_dir=None):
     return train, val
 
 
-class SpanData:
-    """Host-side clip arrays and a deterministic span sampler.
-
-    Spans are ``length`` consecutive frames of one clip (clips shorter than that are skipped).
-    ``batch(step)`` depends only on (seed, step), so a resumed run sees the same stream.
-    """
-
-    def __init__(self, clips, length: int, text_index, seed: int):
-        self.length = length
-        self.clips = [c for c in clips if c.num_frames >= length]
-        if not self.clips:
-            raise ValueError(f"no clip has the {length} frames a training span needs")
-        self.reactor = [c.reactor.joints for c in self.clips]
-        self.actor = [c.actor.joints for c in self.clips]
-        self.texts = [[text_index[t] for t in c.text] for c in self.clips]
-        self.seed = seed
-
-    def batch(self, step: int, size: int):
-        rng = np.random.default_rng([self.seed, step])
-        ci = rng.integers(0, len(self.clips), size)
-        r = np.empty((size, self.length, 22, 3), np.float32)
-        a = np.empty_like(r)
-        text = np.zeros(size, np.int64)
-        for b, c in enumerate(ci):
-            start = rng.integers(0, self.reactor[c].shape[0] - self.length + 1)
-            r[b] = self.reactor[c][start:start + self.length]
-            a[b] = self.actor[c][start:start + self.length]
-            ids = self.texts[c]
-            text[b] = ids[rng.integers(0, len(ids))] if ids else -1
-        return r, a, text
-
-
 def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
     """Unique texts of all clips -> ({text: row}, (U+1, E) table whose last row is "no text").
 
@@ -139,16 +107,26 @@ def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
 # ----------------------------------------------------------------------------- statistics
 
 
-def compute_stats(planner: Planner, data: SpanData, windows: int = 2048, seed: int = 0):
-    """Statistics over ground-truth windows of h+k frames of the training data."""
+def compute_stats(planner: Planner, sampler, batches: int = 8):
+    """Statistics over ground-truth windows of h+k frames from a WindowSampler's first batches."""
     win = planner.h + planner.k
     feat = jax.jit(lambda r, a: planner.featurise(r, a)[0])
     zs = []
-    for i in range(max(1, windows // 256)):
-        r, a, _ = data.batch(10_000_000 + seed * 1000 + i, 256)
-        zs.append(np.asarray(feat(r[:, :win], a[:, :win])))
+    for i in range(batches):
+        b = sampler.batch(i)
+        zs.append(np.asarray(feat(b["reactor"][:, :win], b["actor"][:, :win])))
     stats = windows_lib.compute_stats(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
     return {"mean": np.asarray(stats["mean"], np.float32), "std": np.asarray(stats["std"], np.float32)}
+
+
+def make_sampler(clips, text_index, text_table, h, k, n_windows, batch, seed):
+    """A data.windows.WindowSampler over ``clips`` whose text slot holds the clip's embeddings."""
+    ds = windows_lib.DatasetArrays.from_interactions(clips)
+    none_row = len(text_table) - 1
+    rows = np.array([text_index[t] for t in ds.text_table] + [none_row], np.int64)
+    return windows_lib.WindowSampler(ds, h, k, n_windows, batch, seed, split=None,
+                                     text_embed=lambda tidx: text_table[rows[tidx]],
+                                     text_dim=text_table.shape[1])
 
 
 # ----------------------------------------------------------------------------- training step
@@ -348,8 +326,9 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         raise ValueError(f"text encoder gives {text_table.shape[1]}-dim embeddings but "
                          f"denoiser.text_dim is {cfg.denoiser.text_dim}")
     span = h + n_win * k
-    data = SpanData(train_clips, span, text_index, tc.seed)
-    val_data = SpanData(val_clips or train_clips, span, text_index, tc.seed + 1)
+    data = make_sampler(train_clips, text_index, text_table, h, k, n_win, tc.batch, tc.seed)
+    val_data = make_sampler(val_clips or train_clips, text_index, text_table, h, k, n_win,
+                            min(64, max(tc.batch, 8)), tc.seed + 1)
 
     tx = make_optimizer(cfg)
     rng = jax.random.PRNGKey(tc.seed)
@@ -372,18 +351,17 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
         print(f"resumed from {ckpt_dir} at iteration {int(state['step'])}")
     else:
-        stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data, seed=tc.seed).items()}
+        stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data).items()}
 
     group_step = make_group_step(planner, tx, cfg)
     evaluate = make_eval_fn(planner, cfg)
-    text_table_j = jnp.asarray(text_table)
     metrics_path = out / "metrics.jsonl"
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(cfg, cfg.text.encoder, text_table.shape[1], {"span": span})
 
-    def texts(idx):
-        idx = np.where(idx < 0, len(text_table) - 1, idx)
-        return text_table_j[idx], jnp.asarray(idx != len(text_table) - 1, jnp.float32)
+    def unpack(b):
+        return (b["reactor"], b["actor"], b["text"],
+                (b["text_index"] >= 0).astype(np.float32))
 
     def save(step_):
         ckpt.save(ckpt_dir, step_, _pack(train_state, rng, stats), meta)
@@ -402,8 +380,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     try:
         it = start_step
         while it < total and not stop["flag"]:
-            r, a, tidx = data.batch(it, tc.batch)
-            text, has_text = texts(tidx)
+            r, a, text, has_text = unpack(data.batch(it // n_win))
             rollout = (it + n_win) > tc.phase_steps[0]
             rng, sk = jax.random.split(rng)
             train_state, m = group_step(train_state, stats, r, a, text, has_text, sk,
@@ -420,8 +397,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                     f.write(json.dumps({"step": it, "split": "train", "time": time.time() - t_start,
                                         **m}) + "\n")
             if it // tc.val_every != prev // tc.val_every or it >= total:
-                vr, va, vt = val_data.batch(0, min(64, max(tc.batch, 8)))
-                vtext, vhas = texts(vt)
+                vr, va, vtext, vhas = unpack(val_data.batch(0))
                 vm = {k_: float(v) for k_, v in evaluate(train_state["ema"], stats, vr, va, vtext,
                                                           vhas, jax.random.PRNGKey(1)).items()}
                 last.update({f"val_{k_}": v for k_, v in vm.items()})
