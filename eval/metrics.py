@@ -170,9 +170,11 @@ def r_precision(motion_feat, text_feat, batch: int = 32, top=(1, 2, 3), query: s
     m = jnp.asarray(motion_feat)[: nb * batch].reshape(nb, batch, d)
     t = jnp.asarray(text_feat)[: nb * batch].reshape(nb, batch, d)
     q, c = (t, m) if query == "text" else (m, t)
-    dist = jnp.linalg.norm(q[:, :, None, :] - c[:, None, :, :], axis=-1)   # (nb, batch, batch)
-    true = jnp.diagonal(dist, axis1=1, axis2=2)                           # (nb, batch)
-    rank = jnp.sum(dist < true[..., None], axis=-1)                        # (nb, batch)
+    # Squared distances |q|^2 + |c|^2 - 2 q.c (same ranking, no (nb, batch, batch, D) temporary).
+    d2 = (jnp.sum(q * q, axis=-1)[:, :, None] + jnp.sum(c * c, axis=-1)[:, None, :]
+          - 2.0 * jnp.einsum("bid,bjd->bij", q, c))                       # (nb, batch, batch)
+    true = jnp.diagonal(d2, axis1=1, axis2=2)                             # (nb, batch)
+    rank = jnp.sum(d2 < true[..., None], axis=-1)                          # (nb, batch)
     ks = jnp.asarray(top)
     return jnp.mean((rank[..., None] < ks).astype(jnp.float32), axis=(0, 1))
 
