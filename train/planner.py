@@ -9,6 +9,10 @@ next window), chosen per sample with the schedule probability:
 * phase 2 (``phase_steps[1]``): the rollout probability rises linearly from 0 to 1;
 * phase 3 (``phase_steps[2]``): rollout history only.
 
+The target of a window is the ground-truth continuation expressed in the ground-truth history's
+canonical frame, so a drifted rollout history never puts a jump into the target (see
+``make_group_step``). The total is rounded up to whole groups of N.
+
 One jit-compiled function runs a whole group (``lax.scan`` over the N windows, an AdamW update
 per window as in Algorithm 2). Checkpoints (Orbax; params, EMA, optimiser state, step, RNG,
 data statistics, config) are written every ``ckpt_every`` iterations and on interruption.
@@ -313,7 +317,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     ckpt_dir = out / "checkpoints"
     planner = Planner(cfg)
     h, k, n_win = planner.h, planner.k, tc.windows
-    total = sum(tc.phase_steps)
+    total = -(-sum(tc.phase_steps) // tc.windows) * tc.windows  # whole groups of N windows
 
     if not resume and ckpt.latest_step(ckpt_dir) is not None:
         raise FileExistsError(f"{ckpt_dir} already holds checkpoints: pass --resume to continue "
