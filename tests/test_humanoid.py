@@ -1,0 +1,210 @@
+"""envs/humanoid.py: the MjSpec-built SMPL-like humanoid (CPU MuJoCo for structure, real MJX for
+the standing PD test)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from envs import humanoid as H
+from humanx_jax import skeleton as S
+
+
+@pytest.fixture(scope="module")
+def model():
+    return H.build_model()
+
+
+def _name(m, obj, i):
+    return mujoco.mj_id2name(m, obj, int(i))
+
+
+def test_compiles_with_24_bodies_and_index_maps(model):
+    m = model
+    assert isinstance(H.build_spec(), mujoco.MjSpec)
+    assert m.nbody == 1 + H.NUM_BODIES == 25
+    assert tuple(_name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(1, m.nbody)) == H.BODY_NAMES
+    for j, n in enumerate(S.JOINT_NAMES):
+        assert _name(m, mujoco.mjtObj.mjOBJ_BODY, H.BODY_OF_JOINT[j]) == n
+        # body tree = skeleton tree
+        if j > 0:
+            assert m.body_parentid[H.BODY_OF_JOINT[j]] == H.BODY_OF_JOINT[S.PARENTS[j]]
+    for h, n in enumerate(H.HAND_NAMES):
+        assert _name(m, mujoco.mjtObj.mjOBJ_BODY, H.HAND_BODIES[h]) == n
+        assert m.body_parentid[H.HAND_BODIES[h]] == H.BODY_OF_JOINT[H.HAND_PARENT[h]]
+        assert m.body_jntnum[H.HAND_BODIES[h]] == 0  # welded to the wrist
+    # root free joint at the pelvis, 3 hinges per other joint, one position actuator per hinge
+    assert m.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE and m.jnt_bodyid[0] == H.BODY_OF_JOINT[0]
+    assert m.njnt == 1 + 63 and m.nq == 7 + 63 and m.nv == 6 + 63 and m.nu == H.NUM_ACTUATORS == 63
+    for j in range(1, S.NUM_JOINTS):
+        for a, ax in enumerate(H.AXES):
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{S.JOINT_NAMES[j]}_{ax}")
+            assert m.jnt_type[jid] == mujoco.mjtJoint.mjJNT_HINGE
+            assert m.jnt_bodyid[jid] == H.BODY_OF_JOINT[j]
+            np.testing.assert_array_equal(m.jnt_axis[jid], np.eye(3)[a])
+            assert m.jnt_qposadr[jid] == H.QPOS_OF_JOINT[j, a]
+            assert m.jnt_dofadr[jid] == H.DOF_OF_JOINT[j, a]
+            act = H.ACTUATOR_OF_JOINT[j, a]
+            assert m.actuator_trnid[act, 0] == jid          # actuator k drives qpos[7 + k]
+            assert H.ACTUATOR_JOINT[act] == j and H.ACTUATOR_AXIS[act] == a
+            lo, hi = m.jnt_range[jid]
+            assert m.jnt_limited[jid] and lo < 0 <= hi + 1e-9 and hi - lo > np.deg2rad(15)
+            np.testing.assert_allclose(m.actuator_ctrlrange[act], m.jnt_range[jid])
+    np.testing.assert_array_equal(np.sort(H.QPOS_OF_JOINT[1:].ravel()), 7 + np.arange(63))
+    np.testing.assert_array_equal(H.QPOS_OF_JOINT[list(H.HINGED_JOINTS)].ravel(), 7 + np.arange(63))
+
+
+def test_physics_options_and_gains(model):
+    m = model
+    assert m.opt.timestep == pytest.approx(1 / 120)
+    assert H.SUBSTEPS == 4 and H.CONTROL_DT == pytest.approx(1 / 30)
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    assert m.opt.iterations == H.SOLVER_ITERATIONS and m.opt.ls_iterations == H.SOLVER_LS_ITERATIONS
+
+    def gains(name):
+        a = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name)
+        # position actuator: force = kp * ctrl - kp * q - kv * qdot
+        return m.actuator_gainprm[a, 0], -m.actuator_biasprm[a, 2]
+
+    assert gains("L_knee_y") == pytest.approx((800, 80))
+    assert gains("R_hip_x") == pytest.approx((800, 80))
+    assert gains("spine2_z") == pytest.approx((1000, 100))
+    assert gains("L_elbow_z") == pytest.approx((500, 50))
+    assert gains("neck_y") == pytest.approx((500, 50))
+    assert gains("R_wrist_x") == pytest.approx((300, 30))
+
+
+@pytest.mark.parametrize("scale", [1.0, 0.85, 1.2])
+def test_rest_joint_positions_and_soles(scale):
+    m = H.build_model(scale)
+    d = mujoco.MjData(m)
+    np.testing.assert_allclose(m.qpos0, H.default_qpos(m))
+    d.qpos[:] = H.default_qpos(m)
+    mujoco.mj_kinematics(m, d)
+    # body frames at the skeleton joints: REST_POSITIONS * scale, shifted down by the sole offset
+    want = S.REST_POSITIONS * scale - np.array([0, 0, H.REST_FOOT_Z * scale])
+    np.testing.assert_allclose(H.joint_positions(d), want, atol=1e-3)
+    np.testing.assert_allclose(H.rest_joint_positions(scale), want, atol=1e-6)
+    assert d.qpos[2] == pytest.approx(H.standing_root_height(scale))
+    # soles on z = 0 (foot boxes' bottoms), toe joints on the floor, ankles SOLE_BELOW_ANKLE up
+    for g in ("L_ankle_geom", "R_ankle_geom", "L_foot_geom", "R_foot_geom"):
+        gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)
+        signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
+        corners = d.geom_xpos[gid] + (signs * m.geom_size[gid]) @ d.geom_xmat[gid].reshape(3, 3).T
+        assert corners[:, 2].min() == pytest.approx(0.0, abs=1e-6), g
+    jp = H.joint_positions(d)
+    np.testing.assert_allclose(jp[[10, 11], 2], 0.0, atol=1e-6)
+    np.testing.assert_allclose(jp[[7, 8], 2], H.SOLE_BELOW_ANKLE * scale, atol=1e-6)
+    assert H.SOLE_BELOW_ANKLE == pytest.approx(0.056, abs=1e-6)
+    # in the rest pose only the soles touch the floor: no other contact-pair geom penetrates
+    mujoco.mj_forward(m, d)
+    assert m.ngeom == 25  # floor + 22 joints + 2 hands
+    for c in d.contact[: d.ncon]:
+        other = c.geom2 if c.geom1 == 0 else c.geom1
+        assert mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, other) in (
+            "L_ankle_geom", "R_ankle_geom", "L_foot_geom", "R_foot_geom")
+        assert c.dist > -1e-6
+
+
+@pytest.mark.parametrize("scale", [0.8, 1.15])
+def test_masses_scale_with_cube(model, scale):
+    m1 = model
+    assert m1.body_mass.sum() == pytest.approx(H.TOTAL_MASS)
+    assert 60 < H.TOTAL_MASS < 80
+    ms = H.build_model(scale)
+    assert ms.body_mass.sum() == pytest.approx(H.TOTAL_MASS * scale ** 3, rel=1e-6)
+    np.testing.assert_allclose(ms.body_mass[1:], m1.body_mass[1:] * scale ** 3, rtol=1e-6)
+    np.testing.assert_allclose(ms.body_inertia[1:], m1.body_inertia[1:] * scale ** 5, rtol=1e-4)
+    # plausible segments: thigh 7 kg, chest the heaviest body, every moving body has mass
+    thigh = m1.body_mass[H.BODY_OF_JOINT[1]]
+    assert 5 < thigh < 9 and m1.body_mass[1:].min() > 0.05
+    assert m1.body_mass[H.BODY_OF_JOINT[9]] == m1.body_mass[1:].max()
+
+
+def test_contacts_only_with_the_floor(model):
+    m = model
+    floor = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, H.FLOOR_GEOM)
+    assert np.all(m.geom_contype == 0) and np.all(m.geom_conaffinity == 0)  # pairs only
+    assert m.npair == len(H.CONTACT_GEOMS) == 9
+    names = set()
+    for p in range(m.npair):
+        g1, g2 = m.pair_geom1[p], m.pair_geom2[p]
+        assert floor in (g1, g2)
+        names.add(_name(m, mujoco.mjtObj.mjOBJ_GEOM, g2 if g1 == floor else g1))
+    assert names == set(H.CONTACT_GEOMS)
+    # feet are boxes; shins, hands, pelvis in the list
+    for g in ("L_ankle_geom", "R_foot_geom", "L_hand_geom"):
+        assert m.geom_type[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)] == mujoco.mjtGeom.mjGEOM_BOX
+    # crossing limbs (both arms swung through the chest and each other) make no contact
+    d = mujoco.MjData(m)
+    d.qpos[:] = H.default_qpos(m)
+    d.qpos[H.QPOS_OF_JOINT[16, 2]] = -2.0    # L shoulder swings the arm forward across the chest
+    d.qpos[H.QPOS_OF_JOINT[17, 2]] = 2.0
+    d.qpos[2] -= 0.005                       # press the soles 5 mm into the floor
+    mujoco.mj_forward(m, d)
+    mujoco.mj_kinematics(m, d)
+    wl, wr = H.joint_positions(d)[[20, 21]]
+    assert wl[0] > 0.3 and wl[1] < 0 < wr[1]  # the hands really did cross in front
+    assert d.ncon >= 8                          # 4 corners per sole box
+    for c in d.contact[: d.ncon]:
+        assert floor in (c.geom1, c.geom2)
+
+
+def test_actor_mocap_bodies_do_not_collide(model):
+    m = H.build_model(with_actor=True)
+    assert m.nbody == 1 + 24 + 22 and m.nmocap == 22 and m.nq == model.nq and m.nu == model.nu
+    ids = H.actor_body_ids(m)
+    assert [_name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in ids] == [f"actor_{n}" for n in S.JOINT_NAMES]
+    assert np.all(m.body_mocapid[ids] >= 0)
+    np.testing.assert_array_equal(H.actor_mocap_ids(m), m.body_mocapid[ids])
+    # the humanoid's index maps still hold with the actor added
+    for j, n in enumerate(S.JOINT_NAMES):
+        assert _name(m, mujoco.mjtObj.mjOBJ_BODY, H.BODY_OF_JOINT[j]) == n
+    actor_geoms = np.where(np.isin(m.geom_bodyid, ids))[0]
+    assert len(actor_geoms) == 22
+    assert np.all(m.geom_contype[actor_geoms] == 0) and np.all(m.geom_conaffinity[actor_geoms] == 0)
+    assert np.all(m.geom_group[actor_geoms] == H.ACTOR_GEOM_GROUP)
+    assert m.npair == model.npair
+    # the actor placed right inside the humanoid (and below the floor) adds no contact
+    d, d0 = mujoco.MjData(m), mujoco.MjData(model)
+    for dd, mm in ((d, m), (d0, model)):
+        dd.qpos[:] = H.default_qpos(mm)
+        dd.qpos[2] -= 0.003
+    d.mocap_pos[H.actor_mocap_ids(m)] = H.rest_joint_positions() - np.array([0, 0, 0.02])
+    mujoco.mj_forward(m, d)
+    mujoco.mj_forward(model, d0)
+    assert d.ncon == d0.ncon > 0
+    for c in d.contact[: d.ncon]:
+        assert c.geom1 not in actor_geoms and c.geom2 not in actor_geoms
+    np.testing.assert_allclose(d.qacc, d0.qacc, atol=1e-6)
+
+
+def test_stands_under_pd_in_mjx(model):
+    """Real MJX: 240 physics steps (2 s) of PD control at the rest pose under jit."""
+    from mujoco import mjx
+
+    mx = mjx.put_model(model)
+    q0 = jnp.asarray(H.default_qpos(model))
+    d = mjx.make_data(mx).replace(qpos=q0, ctrl=jnp.zeros(model.nu))  # targets: rest hinges
+
+    @jax.jit
+    def rollout(d):
+        def f(d, _):
+            d = mjx.step(mx, d)
+            return d, (d.qpos[:3], d.qpos[3])
+        return jax.lax.scan(f, d, None, length=240)
+
+    dN, (root, qw) = rollout(d)
+    root, qw = np.asarray(root), np.asarray(qw)
+    assert np.all(np.isfinite(root))
+    z0 = H.standing_root_height()
+    assert np.abs(root[:, 2] - z0).max() < 0.05, (root[:, 2].min(), root[:, 2].max())
+    assert np.abs(root[-1, :2]).max() < 0.05          # no drifting
+    assert np.abs(qw).min() > np.cos(np.deg2rad(10) / 2)  # stays upright (tilt < 10 deg)
+    # toes still planted at z ~ 0 (within 1 cm), joint_positions works on mjx.Data
+    jp = np.asarray(H.joint_positions(dN))
+    assert jp.shape == (22, 3)
+    np.testing.assert_allclose(jp[[10, 11], 2], 0.0, atol=0.01)
