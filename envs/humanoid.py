@@ -28,15 +28,22 @@ REST_POSITIONS * scale shifted down by ``REST_FOOT_Z * scale``: the pelvis at
 ``standing_root_height(scale)`` = (0.947 - 0.024) * scale with the soles on z = 0. This is
 the same pelvis height data.synth uses for a standing reactor.
 
+Pose <-> qpos: a body's hinges x, y, z compose to the local rotation q_x * q_y * q_z (intrinsic
+XYZ Euler); :func:`qpos_from_pose`, :func:`pose_from_qpos` and :func:`hinge_targets` convert
+project poses (skeleton.forward_kinematics conventions) to qpos / actuator targets, and MuJoCo's
+kinematics of that qpos equals skeleton.forward_kinematics (tested).
+
 Solver settings (``SOLVER_ITERATIONS`` / ``SOLVER_LS_ITERATIONS``) were chosen by timing
 ``jax.jit(jax.vmap(mjx.step))`` on the 2-core CPU (see the module constants' comment).
 """
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
 
 # --------------------------------------------------------------------------------------------
@@ -402,3 +409,65 @@ def actor_body_ids(model: mujoco.MjModel) -> np.ndarray:
 def actor_mocap_ids(model: mujoco.MjModel) -> np.ndarray:
     """Rows of data.mocap_pos / mocap_quat of the 22 actor joints (joint order). -> (22,) int."""
     return model.body_mocapid[actor_body_ids(model)].astype(np.int32)
+
+
+# --------------------------------------------------------------------------------------------
+# Project pose <-> qpos. A body's three hinges (x, then y, then z, each about the axis as moved
+# by the previous hinges) compose to the local rotation q = q_x(a) * q_y(b) * q_z(c): intrinsic
+# XYZ Euler angles of the project's local joint rotation (rest-pose frame, skeleton.py).
+def hinge_angles_to_quats(angles):
+    """Local joint rotations of hinge angles. angles: (..., 3) radians (x, y, z) -> (..., 4)."""
+    a = jnp.asarray(angles)
+    half = 0.5 * a
+    c, s = jnp.cos(half), jnp.sin(half)
+    z = jnp.zeros_like(c[..., 0])
+    qx = jnp.stack([c[..., 0], s[..., 0], z, z], -1)
+    qy = jnp.stack([c[..., 1], z, s[..., 1], z], -1)
+    qz = jnp.stack([c[..., 2], z, z, s[..., 2]], -1)
+    return R.quat_mul(R.quat_mul(qx, qy), qz)
+
+
+def quats_to_hinge_angles(quats):
+    """Hinge angles (intrinsic XYZ Euler) of local joint rotations. quats: (..., 4) (w,x,y,z)
+    -> (..., 3) radians, y in [-pi/2, pi/2] (exact inverse of hinge_angles_to_quats there)."""
+    m = R.quat_to_matrix(jnp.asarray(quats))
+    # R = Rx(a) Ry(b) Rz(c): m02 = sin b, m12 = -sin a cos b, m22 = cos a cos b,
+    # m01 = -cos b sin c, m00 = cos b cos c.
+    b = jnp.arcsin(jnp.clip(m[..., 0, 2], -1.0, 1.0))
+    a = jnp.arctan2(-m[..., 1, 2], m[..., 2, 2])
+    c = jnp.arctan2(-m[..., 0, 1], m[..., 0, 0])
+    return jnp.stack([a, b, c], -1)
+
+
+def qpos_from_pose(local_quats, root_pos):
+    """MuJoCo qpos of a project pose.
+
+    local_quats: (..., 22, 4) local joint rotations (joint 0: global root orientation).
+    root_pos: (..., 3) pelvis position in world.
+    -> (..., 7 + 63): root position, root quaternion, hinge angles in qpos order. Hinge angles
+    are not clipped to the joint ranges (position actuators clip their targets).
+    """
+    q = jnp.asarray(local_quats)
+    ang = quats_to_hinge_angles(q[..., list(HINGED_JOINTS), :])        # (..., 21, 3)
+    ang = ang.reshape(ang.shape[:-2] + (NUM_HINGES,))
+    root = R.quat_normalize(q[..., 0, :])
+    return jnp.concatenate([jnp.asarray(root_pos, q.dtype), root, ang], -1)
+
+
+def pose_from_qpos(qpos):
+    """Inverse of :func:`qpos_from_pose`. qpos: (..., 70) -> (local_quats (..., 22, 4),
+    root_pos (..., 3))."""
+    qpos = jnp.asarray(qpos)
+    if qpos.shape[-1] != 7 + NUM_HINGES:
+        raise ValueError(f"envs/humanoid.py: qpos must have {7 + NUM_HINGES} entries, "
+                         f"got shape {qpos.shape}")
+    hq = hinge_angles_to_quats(qpos[..., 7:].reshape(qpos.shape[:-1] + (len(HINGED_JOINTS), 3)))
+    lq = jnp.zeros(qpos.shape[:-1] + (S.NUM_JOINTS, 4), qpos.dtype)
+    lq = lq.at[..., 0, :].set(R.quat_normalize(qpos[..., 3:7]))
+    lq = lq.at[..., list(HINGED_JOINTS), :].set(hq)
+    return lq, qpos[..., :3]
+
+
+def hinge_targets(local_quats):
+    """Position-actuator targets (ctrl) that hold a pose. local_quats: (..., 22, 4) -> (..., 63)."""
+    return qpos_from_pose(local_quats, jnp.zeros(jnp.shape(local_quats)[:-2] + (3,)))[..., 7:]

@@ -180,6 +180,74 @@ def test_actor_mocap_bodies_do_not_collide(model):
     for c in d.contact[: d.ncon]:
         assert c.geom1 not in actor_geoms and c.geom2 not in actor_geoms
     np.testing.assert_allclose(d.qacc, d0.qacc, atol=1e-6)
+    # driving the actor: mocap rows 0..21 in joint order take FK positions / global rotations;
+    # each bone capsule then spans its joint and its first child
+    np.testing.assert_array_equal(H.actor_mocap_ids(m), np.arange(22))
+    rng = np.random.default_rng(1)
+    from humanx_jax import rotations as R
+    lq = np.asarray(H.hinge_angles_to_quats(rng.uniform(-0.6, 0.6, (22, 3))))
+    pos, glob = S.forward_kinematics(lq, np.array([1.0, 2.0, 0.9]), S.rest_offsets())
+    d.mocap_pos[:22], d.mocap_quat[:22] = np.asarray(pos), np.asarray(R.quat_normalize(glob))
+    mujoco.mj_kinematics(m, d)
+    pos = np.asarray(pos)
+    for j, c in ((1, 4), (4, 7), (16, 18), (18, 20), (3, 6), (12, 15)):
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"actor_{S.JOINT_NAMES[j]}_geom")
+        np.testing.assert_allclose(d.geom_xpos[g], 0.5 * (pos[j] + pos[c]), atol=1e-3)
+
+
+def test_qpos_and_project_pose_agree_with_skeleton_fk(model):
+    """MuJoCo's kinematics of qpos_from_pose(q) == skeleton.forward_kinematics(q) (positions and
+    global rotations), for random poses; and the hinge-angle round trip."""
+    from humanx_jax import rotations as R
+
+    rng = np.random.default_rng(0)
+    ang = rng.uniform(-0.7, 0.7, (5, 22, 3)).astype(np.float32)
+    lq = np.array(H.hinge_angles_to_quats(ang))
+    lq[:, 0] = np.asarray(R.quat_normalize(rng.normal(size=(5, 4))))
+    root = rng.normal(size=(5, 3)).astype(np.float32)
+    qpos = np.asarray(H.qpos_from_pose(lq, root))
+    assert qpos.shape == (5, 70)
+    pos, glob = S.forward_kinematics(lq, root, S.rest_offsets())
+    d = mujoco.MjData(model)
+    for i in range(5):
+        d.qpos[:] = qpos[i]
+        mujoco.mj_kinematics(model, d)
+        np.testing.assert_allclose(H.joint_positions(d), np.asarray(pos[i]), atol=1e-5)
+        mj_q = d.xquat[H.BODY_OF_JOINT]
+        dots = np.abs(np.sum(mj_q * np.asarray(glob[i]), -1))
+        np.testing.assert_allclose(dots, 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(H.quats_to_hinge_angles(lq[:, 1:])), ang[:, 1:], atol=1e-5)
+    lq2, root2 = H.pose_from_qpos(qpos)
+    np.testing.assert_allclose(np.abs(np.sum(np.asarray(lq2) * lq, -1)), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(root2), root, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(H.hinge_targets(lq)), qpos[:, 7:], atol=1e-6)
+    with pytest.raises(ValueError, match="humanoid.py"):
+        H.pose_from_qpos(np.zeros(69))
+
+
+def test_hinge_signs_match_the_documented_ranges(model):
+    """Knee flexion (+y) swings the shin back, hip flexion (-y) the thigh forward, left elbow
+    flexion (-z) the forearm forward; right side mirrored."""
+    d = mujoco.MjData(model)
+
+    def pos_with(**hinges):
+        d.qpos[:] = H.default_qpos(model)
+        for name, v in hinges.items():
+            j, ax = name.rsplit("_", 1)
+            d.qpos[H.QPOS_OF_JOINT[S.JOINT_INDEX[j], H.AXES.index(ax)]] = v
+        mujoco.mj_kinematics(model, d)
+        return H.joint_positions(d).copy()
+
+    rest = pos_with()
+    assert pos_with(L_knee_y=1.0)[7, 0] < rest[7, 0] - 0.2
+    assert pos_with(R_hip_y=-1.0)[5, 0] > rest[5, 0] + 0.2
+    assert pos_with(L_elbow_z=-1.0)[20, 0] > rest[20, 0] + 0.15
+    assert pos_with(R_elbow_z=1.0)[21, 0] > rest[21, 0] + 0.15
+    assert pos_with(spine1_y=0.5)[15, 0] > rest[15, 0] + 0.15
+    # mirrored ranges: right = left reflected across the x-z plane
+    np.testing.assert_allclose(H.JOINT_RANGES[17, 0], -H.JOINT_RANGES[16, 0, ::-1])
+    np.testing.assert_allclose(H.JOINT_RANGES[17, 1], H.JOINT_RANGES[16, 1])
+    assert H.JOINT_RANGES[4, 1, 1] > np.deg2rad(120) and H.JOINT_RANGES[4, 1, 0] <= 0
 
 
 def test_stands_under_pd_in_mjx(model):
@@ -190,14 +258,17 @@ def test_stands_under_pd_in_mjx(model):
     q0 = jnp.asarray(H.default_qpos(model))
     d = mjx.make_data(mx).replace(qpos=q0, ctrl=jnp.zeros(model.nu))  # targets: rest hinges
 
-    @jax.jit
     def rollout(d):
         def f(d, _):
             d = mjx.step(mx, d)
             return d, (d.qpos[:3], d.qpos[3])
         return jax.lax.scan(f, d, None, length=240)
 
-    dN, (root, qw) = rollout(d)
+    # XLA's CPU backend at optimisation level 0 compiles mjx.step in ~half the time (measured
+    # 21 s vs 37 s on the shared 2-core CPU; the 240 steps then run in 0.8 s instead of 0.3 s)
+    # and gives the same trajectory.
+    compiled = jax.jit(rollout).lower(d).compile({"xla_backend_optimization_level": "0"})
+    dN, (root, qw) = compiled(d)
     root, qw = np.asarray(root), np.asarray(qw)
     assert np.all(np.isfinite(root))
     z0 = H.standing_root_height()
