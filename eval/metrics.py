@@ -363,9 +363,11 @@ def interpenetration_volume(joints_a, joints_b, radii=None, resolution: float = 
 # Interaction quality: cross-distance features (Duolando)
 # ----------------------------------------------------------------------------------------------
 
-# The paper's 10 key joints: pelvis, knees, feet, head, shoulders and wrists.
+# The issue's 10 key joints (Duolando's cross-distance): pelvis, both ankles, both feet, head,
+# both shoulders and both wrists. (The paper's appendix names knees instead of ankles; the issue
+# takes precedence. Pass ``joints=`` for the other set.)
 CROSS_DISTANCE_JOINTS: tuple[int, ...] = tuple(JOINT_INDEX[n] for n in (
-    "pelvis", "L_knee", "R_knee", "L_foot", "R_foot", "head", "L_shoulder", "R_shoulder",
+    "pelvis", "L_ankle", "R_ankle", "L_foot", "R_foot", "head", "L_shoulder", "R_shoulder",
     "L_wrist", "R_wrist"))
 
 
@@ -374,7 +376,7 @@ def cross_distance_features(a, b, joints=CROSS_DISTANCE_JOINTS):
 
     a, b: (..., T, 22, 3) the two people (e.g. reactor, actor). Per frame the 10 x 10 matrix
     ``|a[joints[i]] - b[joints[j]]|`` (metres; rows a's joints, columns b's, row-major) is formed
-    over :data:`CROSS_DISTANCE_JOINTS` (the paper's pelvis, knees, feet, head, shoulders, wrists)
+    over :data:`CROSS_DISTANCE_JOINTS` (pelvis, ankles, feet, head, shoulders, wrists)
     and averaged over the T frames. Returns (..., len(joints)^2) = (..., 100).
     """
     _check_last("cross_distance_features", a, 3, (NUM_JOINTS, 3))

@@ -82,6 +82,15 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop (with a checkpoint) after this wall time; for chunked runs")
     p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
     p.set_defaults(func=_lazy("train.planner:cmd_train_planner"))
+    p = tsub.add_parser("evaluator", help="contrastive text-motion evaluator (for FID, R-precision)")
+    p.add_argument("--out", default="runs/evaluator", help="output folder (Orbax checkpoint)")
+    p.add_argument("--steps", type=int, default=3000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--n-clips", dest="n_clips", type=int, default=None,
+                   help="built-in clips to train on (default: the config's)")
+    p.add_argument("--batch", type=int, default=None)
+    p.add_argument("--hidden", type=int, default=None)
+    p.set_defaults(func=_lazy("eval.evaluator:cmd_train_evaluator"))
 
     # humanx react
     p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
