@@ -1,0 +1,8 @@
+"""Live mode: a WebSocket actor stream in, the reactor out at 30 Hz, and a browser viewer.
+
+protocol.py  message schema, layouts (SMPL-22, Kinect-25, CMU BVH), validation, completion
+sources.py   actor sources: the WebSocket stream, a file replayed in real time, a synthetic clip
+loop.py      the 30 Hz loop, the planner thread and the pluggable reactor stepper
+server.py    the asyncio WebSocket + HTTP server (``humanx serve``)
+See PROTOCOL.md for the wire format.
+"""

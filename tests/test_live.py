@@ -1,0 +1,405 @@
+"""Live mode: protocol, completion, sources, the 30 Hz loop and the WebSocket server's fault
+handling — every fault case with a real WebSocket client against the real server on 127.0.0.1
+(port 0), bounded loops, everything shut down by the test."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+import urllib.request
+
+import numpy as np
+import pytest
+from websockets.exceptions import ConnectionClosed
+from websockets.sync.client import connect
+
+from humanx_jax.live import protocol as P
+from humanx_jax.live.loop import LiveLoop, LoopConfig, frame_json, standing_at, warmup_pose
+from humanx_jax.live.server import LiveServer, make_source, start_in_thread
+from humanx_jax.live.sources import FileSource, StreamSource
+from humanx_jax.skeleton import JOINT_INDEX, JOINT_NAMES, standing_pose
+
+
+def _strict(text: str) -> dict:
+    """json.loads that fails on NaN / Infinity (the server must never send them)."""
+    def bad(c):
+        raise AssertionError(f"non-finite constant {c} in a server message")
+    return json.loads(text, parse_constant=bad)
+
+
+@pytest.fixture(scope="module")
+def online():
+    from humanx_jax.react import load_online_planner
+
+    o, _ = load_online_planner()
+    LiveLoop(o, StreamSource()).warm_up()
+    return o
+
+
+@pytest.fixture(scope="module")
+def actor_clip():
+    from humanx_jax.data import synth
+
+    return synth.generate_clip("handshake", 7).actor.joints
+
+
+@pytest.fixture
+def server(online):
+    """A fresh stream-fed loop + server per test (the compiled planner is shared)."""
+    live = LiveLoop(online, StreamSource(), config=LoopConfig(replan_every=10))
+    th = start_in_thread(LiveServer(live))
+    yield th
+    th.close()
+
+
+def actor_msg(joints, t, **kw) -> str:
+    msg = {"type": "actor", "t": t, "layout": "smpl22", "up": "z_up",
+           "joints": np.asarray(joints).tolist()}
+    msg.update(kw)
+    return json.dumps(msg)
+
+
+class Reader:
+    """Collects server messages from a sync client with bounded waits."""
+
+    def __init__(self, ws):
+        self.ws, self.frames, self.errors, self.other = ws, [], [], []
+
+    def pump(self, seconds: float):
+        end = time.monotonic() + seconds
+        while (left := end - time.monotonic()) > 0:
+            try:
+                m = _strict(self.ws.recv(timeout=left))
+            except TimeoutError:
+                break
+            {"frame": self.frames, "error": self.errors}.get(m["type"], self.other).append(m)
+
+    def wait_for(self, pred, seconds: float = 5.0):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            m = _strict(self.ws.recv(timeout=max(end - time.monotonic(), 0.01)))
+            {"frame": self.frames, "error": self.errors}.get(m["type"], self.other).append(m)
+            if pred(m):
+                return m
+        raise AssertionError("expected message did not arrive")
+
+
+def stream(ws, clip, start: int, n: int, t0: float = 0.0, rate: float = 30.0):
+    for i in range(start, start + n):
+        ws.send(actor_msg(clip[i % len(clip)], t0 + i / 30.0))
+        if rate:
+            time.sleep(1.0 / rate)
+
+
+def assert_finite_frames(frames):
+    assert frames, "no frames received"
+    for f in frames:
+        r = np.asarray(f["reactor"], np.float64)
+        assert r.shape == (22, 3) and np.isfinite(r).all()
+        if f["actor"] is not None:
+            a = np.asarray(f["actor"], np.float64)
+            assert a.shape == (22, 3) and np.isfinite(a).all()
+
+
+# ------------------------------------------------------------------ protocol (no server)
+
+def test_layouts_map_to_smpl_and_y_up_converts():
+    pose = standing_pose((0.3, -0.2), 0.7)
+    # Kinect-25 built from the SMPL pose: mapped joints come back exactly
+    by = {n: pose[JOINT_INDEX[s]] for s, n in [
+        ("L_hip", "HipLeft"), ("R_hip", "HipRight"), ("L_knee", "KneeLeft"), ("R_knee", "KneeRight"),
+        ("L_ankle", "AnkleLeft"), ("R_ankle", "AnkleRight"), ("L_foot", "FootLeft"),
+        ("R_foot", "FootRight"), ("head", "Head"), ("L_shoulder", "ShoulderLeft"),
+        ("R_shoulder", "ShoulderRight"), ("L_elbow", "ElbowLeft"), ("R_elbow", "ElbowRight"),
+        ("L_wrist", "WristLeft"), ("R_wrist", "WristRight"), ("spine2", "SpineMid"),
+        ("neck", "Neck")]}
+    by["SpineBase"] = pose[0] - np.array([0, 0, 0.05])
+    by["SpineShoulder"] = pose[12] - np.array([0, 0, 0.05])
+    for n in ("HandLeft", "HandTipLeft", "ThumbLeft"):
+        by[n] = pose[20]
+    for n in ("HandRight", "HandTipRight", "ThumbRight"):
+        by[n] = pose[21]
+    joints = [by[n].tolist() for n in P.KINECT25_NAMES]
+    m = P.parse_actor({"type": "actor", "t": 0.0, "layout": "kinect25", "joints": joints})
+    assert m.joints.shape == (22, 3) and np.isfinite(m.joints).all() and (m.confidence == 1).all()
+    for s in ("L_knee", "R_wrist", "head", "L_foot"):
+        np.testing.assert_allclose(m.joints[JOINT_INDEX[s]], pose[JOINT_INDEX[s]], atol=1e-5)
+    assert abs(m.joints[0, 2] - pose[0, 2]) < 0.05
+    # Y-up input: (x, y, z)_zup = (x, -z, y)_yup
+    yup = np.stack([pose[:, 0], pose[:, 2], -pose[:, 1]], axis=1)
+    m2 = P.parse_actor({"type": "actor", "t": 0.0, "up": "y_up", "joints": yup.tolist()})
+    np.testing.assert_allclose(m2.joints, pose, atol=1e-5)
+    # CMU BVH names, as a dict with only some joints: the rest are missing (confidence 0)
+    m3 = P.parse_actor({"type": "actor", "t": 0.0, "layout": "cmu_bvh",
+                        "joints": {"hip": [0, 0, 0.9], "head": [0, 0, 1.6], "lfemur": [0, 0.1, 0.85]}})
+    assert m3.confidence[0] == 1 and m3.confidence[JOINT_INDEX["head"]] == 1
+    assert m3.confidence[JOINT_INDEX["L_elbow"]] == 0 and np.isnan(m3.joints[JOINT_INDEX["L_elbow"]]).all()
+
+
+@pytest.mark.parametrize("msg, code", [
+    ("not json", "bad_json"),
+    ("[1, 2]", "schema"),
+    ('{"type": "bogus"}', "schema"),
+    ('{"type": "actor", "joints": []}', "schema"),                       # no t
+    ('{"type": "actor", "t": 1, "joints": [[0, 0, 0]]}', "schema"),      # wrong count
+    ('{"type": "actor", "t": 1, "layout": "xyz", "joints": []}', "schema"),
+    ('{"type": "actor", "t": 1, "up": "x_up", "joints": []}', "schema"),
+    ('{"type": "actor", "t": 1, "joints": "abc"}', "schema"),
+    ('{"type": "prompt", "text": 5}', "schema"),
+])
+def test_decode_and_schema_errors(msg, code):
+    with pytest.raises(P.ProtocolError) as e:
+        m = P.decode(msg)
+        if m["type"] == "actor":
+            P.parse_actor(m)
+        else:
+            P.parse_prompt(m)
+    assert e.value.code == code and str(e.value)
+    with pytest.raises(P.ProtocolError, match="limit"):
+        P.decode("x" * (P.MAX_MESSAGE_BYTES + 1))
+
+
+def test_completer_fills_legs_and_keeps_last_good(actor_clip):
+    comp = P.ActorCompleter()
+    # upper-body only from the start: legs from the standing pose under the pelvis, feet down
+    upper = actor_clip[0].astype(np.float64).copy()
+    conf = np.ones(22)
+    legs = [JOINT_INDEX[n] for n in ("L_knee", "R_knee", "L_ankle", "R_ankle", "L_foot", "R_foot")]
+    upper[legs] = np.nan
+    conf[legs] = 0
+    out = comp.complete(upper, conf)
+    assert np.isfinite(out).all()
+    assert np.all(out[legs, 2] < 0.6) and np.all(out[[7, 8, 10, 11], 2] < 0.12)
+    np.testing.assert_allclose(out[JOINT_INDEX["head"]], actor_clip[0, JOINT_INDEX["head"]], atol=1e-6)
+    # seen, then lost: the last good value relative to the pelvis, moved with the pelvis
+    comp.reset()
+    full = actor_clip[10].astype(np.float64)
+    comp.complete(full, np.ones(22))
+    moved = full + np.array([0.5, 0.0, 0.0])
+    moved[legs] = np.nan
+    out = comp.complete(moved, conf)
+    np.testing.assert_allclose(out[legs], full[legs] + [0.5, 0, 0], atol=1e-4)
+    # pelvis missing: from the hips; nothing usable before any good frame: None
+    p_missing = full.copy()
+    p_missing[0] = np.nan
+    c = np.ones(22)
+    c[0] = 0
+    assert np.isfinite(comp.complete(p_missing, c)).all()
+    assert P.ActorCompleter().complete(np.full((22, 3), np.nan), np.zeros(22)) is None
+
+
+def test_file_source_replays_at_real_time_and_loops(actor_clip):
+    src = FileSource(actor_clip[:30])
+    s0 = src.latest(100.0)
+    np.testing.assert_array_equal(s0.joints, actor_clip[0])
+    np.testing.assert_array_equal(src.latest(100.0 + 10.5 / 30).joints, actor_clip[10])
+    np.testing.assert_array_equal(src.latest(100.0 + 31.0 / 30).joints, actor_clip[1])  # looped
+    with pytest.raises(ValueError, match="NaN"):
+        FileSource(np.full((5, 22, 3), np.nan))
+    syn = make_source("synthetic:handshake:7")
+    assert syn.joints.shape[1:] == (22, 3) and syn.text
+    with pytest.raises(FileNotFoundError, match="synthetic"):
+        make_source("/no/such/file.bvh")
+
+
+def test_warmup_pose_faces_actor():
+    a = standing_at((0.0, 0.0), 0.0)
+    w = warmup_pose(a)
+    assert abs(w[0, 0] - 1.2) < 1e-5 and abs(w[0, 1]) < 1e-5
+    np.testing.assert_allclose(w, standing_pose((1.2, 0.0), np.pi), atol=1e-5)
+
+
+class NaNStepper:
+    """A faulty reactor stepper (returns NaN every other frame): the loop must not pass it on."""
+    name = "nan-fault"
+
+    def __init__(self):
+        self.i = 0
+
+    def reset(self, reactor):
+        pass
+
+    def step(self, target, actor):
+        self.i += 1
+        return np.full((22, 3), np.nan) if self.i % 2 else target
+
+
+def test_loop_ticks_plans_and_guards_nan(online, actor_clip):
+    live = LiveLoop(online, FileSource(actor_clip), stepper=NaNStepper(),
+                    config=LoopConfig(replan_every=10))
+    frames = []
+    now = 1000.0
+    for i in range(60):
+        now += 1 / 30
+        f = live.tick(now)
+        frames.append(f)
+        if i in (25, 45):
+            assert live.plan_once()
+    assert live.counts["stepper_nan"] == 30 and live.counts["plans"] == 2
+    for f in frames:
+        assert np.isfinite(f["reactor"]).all()
+        _strict(frame_json(f))
+    assert frames[-1]["plan_frame"] is not None and frames[-1]["stats"]["plan_age_frames"] > 0
+
+
+# ------------------------------------------------------------------ the real server
+
+def test_stream_basic_and_http(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        hello = _strict(ws.recv(timeout=5))
+        assert hello["type"] == "hello" and hello["accepts_actor"] and hello["joint_names"] == list(JOINT_NAMES)
+        stream(ws, actor_clip, 0, 75)
+        r.pump(0.3)
+    assert_finite_frames(r.frames)
+    assert not r.errors
+    last = r.frames[-1]
+    assert last["stats"]["plans"] >= 2 and last["stats"]["source"]["accepted"] == 75
+    assert last["stats"]["latency_ms_p50"] < 50 and last["stats"]["actor_stale"] is False
+    np.testing.assert_allclose(np.asarray(r.frames[-5]["actor"]).shape, (22, 3))
+    # the reactor moves away from its waiting pose once plans arrive
+    assert np.abs(np.asarray(last["reactor"]) - np.asarray(r.frames[0]["reactor"])).max() > 1e-3
+    base = f"http://127.0.0.1:{server.server.port}"
+    html = urllib.request.urlopen(base + "/", timeout=5).read().decode()
+    assert "<canvas" in html
+    stats = json.loads(urllib.request.urlopen(base + "/stats", timeout=5).read())
+    assert stats["loop"]["frames"] > 0 and stats["server"]["connections"] >= 1
+
+
+def test_nan_missing_and_zero_confidence(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        for i in range(45):
+            j = actor_clip[i].astype(np.float64).copy()
+            conf = [1.0] * 22
+            if i % 3 == 0:
+                j[[4, 7, 10]] = np.nan          # NaN joints (json.dumps writes NaN)
+            if i % 3 == 1:
+                conf = [0.0] * 22               # confidence zero everywhere
+            rows = j.tolist()
+            if i % 5 == 0:
+                rows[18] = None                 # a missing joint
+            ws.send(json.dumps({"type": "actor", "t": i / 30, "joints": rows, "confidence": conf}))
+            time.sleep(1 / 30)
+        r.pump(0.3)
+    assert_finite_frames(r.frames)
+    src = r.frames[-1]["stats"]["source"]
+    assert src["incomplete"] >= 15 and src["accepted"] >= 30
+
+
+def test_out_of_order_and_duplicates(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        for t in (1.0, 1.1, 1.1, 1.05, 1.2, 0.5, 1.3):
+            ws.send(actor_msg(actor_clip[int(t * 30) % 60], t))
+        r.pump(0.5)
+    codes = [e["code"] for e in r.errors]
+    assert codes.count("duplicate") == 1 and codes.count("out_of_order") == 2
+    src = r.frames[-1]["stats"]["source"]
+    assert src["accepted"] == 4 and src["duplicates"] == 1 and src["out_of_order"] == 2
+    assert_finite_frames(r.frames)
+
+
+def test_burst_of_ten_seconds_at_once(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        stream(ws, actor_clip, 0, 300, rate=0)   # 10 s of frames as fast as possible
+        r.pump(1.0)
+    assert_finite_frames(r.frames)
+    st = r.frames[-1]["stats"]
+    assert st["source"]["accepted"] == 300 and st["source"]["superseded"] > 200
+    assert st["dropped"] == 0
+    # the loop kept its 30 Hz: frames in the last second of pumping
+    assert 20 <= sum(1 for f in r.frames[-35:]) <= 35
+
+
+def test_two_second_gap_keeps_emitting(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        stream(ws, actor_clip, 0, 30)
+        r.pump(0.1)
+        n_before = len(r.frames)
+        r.pump(2.0)                              # nothing sent for 2 s
+        gap = r.frames[n_before:]
+        stream(ws, actor_clip, 90, 20, t0=0.0)
+        r.pump(0.3)
+    assert 50 <= len(gap) <= 65                  # ~60 frames at 30 Hz during the gap
+    assert gap[-1]["stats"]["actor_stale"] is True and gap[-1]["stats"]["actor_age_ms"] > 1500
+    assert r.frames[-1]["stats"]["actor_stale"] is False
+    assert_finite_frames(r.frames)
+
+
+def test_disconnect_mid_stream_then_new_client(server, actor_clip):
+    ws = connect(server.url)
+    stream(ws, actor_clip, 0, 20)
+    ws.socket.close()                            # vanish without a closing handshake
+    time.sleep(0.5)
+    with connect(server.url) as ws2:
+        r = Reader(ws2)
+        stream(ws2, actor_clip, 20, 30, t0=-5.0)  # a new client starts its own timeline
+        r.pump(0.3)
+    assert not [e for e in r.errors if e["code"] == "stream_busy"]
+    assert r.frames[-1]["stats"]["source"]["accepted"] == 50
+    assert_finite_frames(r.frames)
+
+
+def test_oversized_and_malformed_messages(server, actor_clip):
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        ws.send("x" * (P.MAX_MESSAGE_BYTES + 10))
+        ws.send("{not json")
+        ws.send(b"\x00\x01binary")
+        ws.send(json.dumps({"type": "actor", "t": 0.1, "joints": [["a", 0, 0]] * 22}))
+        ws.send(json.dumps({"type": "actor", "t": 0.2, "joints": [[0, 0, 0]] * 21}))
+        ws.send(json.dumps({"type": "ping", "t": 7}))
+        r.wait_for(lambda m: m["type"] == "pong")
+        r.pump(0.2)
+        codes = [e["code"] for e in r.errors]
+        assert codes[:5] == ["too_large", "bad_json", "binary", "schema", "schema"]
+        assert all(e["message"] for e in r.errors)
+        assert "21 entries" in r.errors[4]["message"]
+        # beyond the hard limit the WebSocket layer closes the connection (1009)
+        ws.send("y" * (P.HARD_MAX_MESSAGE_BYTES + 10))
+        with pytest.raises(ConnectionClosed) as e:
+            for _ in range(100):
+                ws.recv(timeout=5)
+        assert e.value.rcvd is not None and e.value.rcvd.code == 1009
+    # the server is still alive for the next client
+    with connect(server.url) as ws:
+        assert _strict(ws.recv(timeout=5))["type"] == "hello"
+        assert _strict(ws.recv(timeout=5))["type"] == "frame"
+
+
+def test_two_clients_at_once_and_live_prompt(server, actor_clip):
+    with connect(server.url) as a, connect(server.url) as b:
+        ra, rb = Reader(a), Reader(b)
+        stream(a, actor_clip, 0, 30)
+        b.send(actor_msg(actor_clip[0], 99.0))
+        b.send(json.dumps({"type": "prompt", "text": "two people shake hands"}))
+        stream(a, actor_clip, 30, 30)
+        ra.pump(0.3)
+        rb.pump(0.3)
+    assert [e["code"] for e in rb.errors] == ["stream_busy"]
+    for r in (ra, rb):
+        assert_finite_frames(r.frames)
+        assert any(m["type"] == "prompt" and m["text"] == "two people shake hands" for m in r.other)
+        assert r.frames[-1]["prompt"] == "two people shake hands"
+    assert ra.frames[-1]["stats"]["source"]["accepted"] == 60
+    assert math.isclose(len(ra.frames), len(rb.frames), abs_tol=12)
+
+
+def test_file_source_server_refuses_actor_frames(online, actor_clip):
+    live = LiveLoop(online, FileSource(actor_clip))
+    th = start_in_thread(LiveServer(live))
+    try:
+        with connect(th.url) as ws:
+            r = Reader(ws)
+            ws.send(actor_msg(actor_clip[0], 0.0))
+            r.pump(1.0)
+        assert r.errors[0]["code"] == "no_stream"
+        assert_finite_frames(r.frames)
+        acts = np.asarray([f["actor"] for f in r.frames[-20:]])
+        assert np.abs(acts[-1] - acts[0]).max() > 1e-3   # the replay moves in real time
+    finally:
+        th.close()
