@@ -18,6 +18,10 @@ def test_data_synth_then_check(tmp_path, capsys):
     assert main(["data", "synth", "--out", str(out), "--n", "15", "--seed", "3"]) == 0
     index = json.loads((out / "index.json").read_text())
     assert len(index["clips"]) == 15
+    from humanx_jax.data.windows import load_stats
+
+    stats = load_stats(out / "stats.npz")
+    assert stats["mean"].shape == (443,) and (stats["std"] > 0).all()
     capsys.readouterr()
     assert main(["data", "check", str(out), "--json"]) == 0
     report = json.loads(capsys.readouterr().out)

@@ -145,16 +145,46 @@ def cmd_convert(args):
     return 0
 
 
+def dataset_stats(interactions, batches: int = 8, cfg=None) -> dict:
+    """Feature statistics (mean, group-pooled std) over ground-truth windows of h+k frames.
+
+    Rotations are derived from positions, as the planner derives them in training and online.
+    """
+    import numpy as np
+
+    from humanx_jax.config import RepresentationConfig
+    from humanx_jax.data import windows
+
+    cfg = cfg or RepresentationConfig()
+    ds = windows.DatasetArrays.from_interactions(interactions)
+    sampler = windows.WindowSampler(ds, cfg.history, cfg.future, 1, 256, seed=0, split=None)
+    win = cfg.history + cfg.future
+
+    def gen():
+        for i in range(min(batches, sampler.batches_per_epoch)):
+            b = sampler.batch(i)
+            z, _ = windows.featurise_windows(b["reactor"][:, :win], b["actor"][:, :win], None, cfg)
+            yield np.asarray(z)
+
+    return windows.compute_stats(gen())
+
+
 def cmd_synth(args):
-    from humanx_jax.data import synth
+    from humanx_jax.data import synth, windows
+    from humanx_jax.motion import load_npz
 
     out = Path(args.out)
     synth.write_dataset(out, args.n, args.seed, progress=True)
     index = json.loads((out / "index.json").read_text())
     clips = index["clips"]
+    train = [load_npz(out / "clips" / f"{c['name']}.npz") for c in clips if c["split"] == "train"]
+    if train:
+        windows.save_stats(out / "stats.npz", dataset_stats(train))
     splits = {s: sum(c["split"] == s for c in clips) for s in ("train", "val", "test")}
     frames = sum(c["frames"] for c in clips)
     kinds = sorted({c["kind"] for c in clips})
     print(f"wrote {len(clips)} clips ({frames} frames, {frames / 30 / 60:.1f} min) to {out}")
     print(f"splits: {splits}; kinds ({len(kinds)}): {', '.join(kinds)}")
+    if train:
+        print(f"feature statistics of the train split: {out / 'stats.npz'}")
     return 0
