@@ -152,6 +152,7 @@ class LiveLoop:
             self._latency, self._plan_latency = deque(maxlen=w), deque(maxlen=64)
             self._plan_ms = deque(maxlen=64)
             self._last_emit: float | None = None
+            self._last_sample: ActorSample | None = None
             self.counts = {"frames": 0, "late": 0, "dropped": 0, "plans": 0, "plan_exhausted": 0,
                            "plan_nan": 0, "stepper_nan": 0, "actor_repeats": 0, "plan_errors": 0}
             self.last_error: str | None = None
@@ -269,9 +270,11 @@ class LiveLoop:
                 self.n = n + 1
             emit = time.perf_counter()
             new_actor = sample is not None and sample.seq != self.last_seq
+            latency = None
             if sample is not None:
                 if new_actor:
-                    self._latency.append(1000 * (emit - sample.arrival))
+                    latency = 1000 * (emit - sample.arrival)
+                    self._latency.append(latency)
                     self.last_seq = sample.seq
                 else:
                     self.counts["actor_repeats"] += 1
@@ -283,14 +286,19 @@ class LiveLoop:
                 self._interval.append(1000 * (emit - self._last_emit))
             self._last_emit = emit
             self.counts["frames"] += 1
+            self._last_sample = sample
             stats = self._stats_locked(now, sample)
-            self._work.append(1000 * (time.perf_counter() - t_work))
+            stats["latency_ms"] = latency
+            stats["frame_ms_prev"] = self._work[-1] if self._work else None
             prompt = self.prompt
         frame = {"type": "frame", "n": n, "actor": actor, "reactor": reactor,
+                 "actor_t": None if sample is None else sample.t,
                  "plan_frame": plan_i, "prompt": prompt, "stats": stats}
         text = frame_json(frame)
         if self.on_frame is not None:
             self.on_frame(frame, text)
+        # frame time = the whole tick: source, stepper, bookkeeping, JSON, hand-off to clients
+        self._work.append(1000 * (time.perf_counter() - t_work))
         return frame
 
     def _stats_locked(self, now: float, sample) -> dict:
@@ -314,7 +322,7 @@ class LiveLoop:
 
     def stats(self) -> dict:
         with self._lock:
-            return self._stats_locked(time.perf_counter(), None)
+            return self._stats_locked(time.perf_counter(), self._last_sample)
 
     def _frame_thread(self):
         dt = 1.0 / self.cfg.fps

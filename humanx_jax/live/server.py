@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import json
+import signal
 import threading
 import time
 from dataclasses import dataclass, field
@@ -300,6 +301,12 @@ def cmd_serve(args):
 
     async def main():
         port = await server.start()
+        aloop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):  # stop cleanly on Ctrl-C or kill
+            try:
+                aloop.add_signal_handler(sig, server._closed.set)
+            except (NotImplementedError, RuntimeError):
+                pass
         print(f"humanx serve: actor from {server.source_name}; prompt {prompt!r}", flush=True)
         print(f"  viewer:    http://{host}:{port}/", flush=True)
         print(f"  WebSocket: ws://{host}:{port}/  (protocol: humanx_jax/live/PROTOCOL.md)",
@@ -313,5 +320,5 @@ def cmd_serve(args):
         asyncio.run(main())
     except KeyboardInterrupt:
         live.stop()
-        print("stopped", flush=True)
+    print("stopped", flush=True)
     return 0
