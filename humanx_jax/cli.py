@@ -92,6 +92,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hidden", type=int, default=None)
     p.set_defaults(func=_lazy("eval.evaluator:cmd_train_evaluator"))
 
+    # humanx eval
+    p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")
+    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
+    p.add_argument("--evaluator", default=None, help="evaluator checkpoint (default: shipped)")
+    p.add_argument("--n-clips", dest="n_clips", type=int, default=2400,
+                   help="size of the built-in set whose test split is evaluated")
+    p.add_argument("--data-seed", dest="data_seed", type=int, default=0)
+    p.add_argument("--frames", type=int, default=120, help="crop length (30 fps)")
+    p.add_argument("--seeds", type=int, default=20, help="planner seeds (mean and 95%% interval)")
+    p.add_argument("--iv-every", dest="iv_every", type=int, default=10,
+                   help="interpenetration volume on every N-th frame (it is costly on a CPU)")
+    p.add_argument("--max-clips", dest="max_clips", type=int, default=None)
+    p.add_argument("--json", default=None, help="write every number as JSON")
+    p.add_argument("--report", default=None, help="write DIR/results.md")
+    p.set_defaults(func=_lazy("eval.sweep:cmd_eval"))
+
     # humanx react
     p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
     _config_args(p)

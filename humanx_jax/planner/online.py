@@ -21,6 +21,14 @@ from humanx_jax.skeleton import heading_yaw, standing_pose
 WARMUP_DISTANCE = 1.2  # m between the actor's and the waiting reactor's pelvis
 
 
+def warmup_pose(actor_frame, scale: float = 1.0) -> np.ndarray:
+    """Default standing reactor pose facing ``actor_frame`` (22, 3) from WARMUP_DISTANCE."""
+    yaw = float(heading_yaw(jnp.asarray(actor_frame)))
+    fwd = np.array([np.cos(yaw), np.sin(yaw)])
+    xy = np.asarray(actor_frame)[0, :2] + WARMUP_DISTANCE * fwd
+    return standing_pose(xy, yaw + np.pi, scale)
+
+
 class OnlinePlanner:
     """Stateful wrapper around the pure, jit-compiled :meth:`Planner.sample_window`.
 
@@ -43,11 +51,8 @@ class OnlinePlanner:
         self.window = 0
 
     def warmup_pose(self, actor_frame) -> np.ndarray:
-        """Default standing reactor pose facing ``actor_frame`` (22, 3) from WARMUP_DISTANCE."""
-        yaw = float(heading_yaw(jnp.asarray(actor_frame)))
-        fwd = np.array([np.cos(yaw), np.sin(yaw)])
-        xy = np.asarray(actor_frame)[0, :2] + WARMUP_DISTANCE * fwd
-        return standing_pose(xy, yaw + np.pi, self.reactor_scale)
+        """Default standing reactor pose facing ``actor_frame`` (22, 3)."""
+        return warmup_pose(actor_frame, self.reactor_scale)
 
     def plan(self, prompt: str | None = None) -> dict:
         """Sample the next k frames from the current history.
