@@ -1,0 +1,290 @@
+"""The tracking environment's motion library: reference clips concatenated on the accelerator.
+
+A :class:`MotionLib` holds F frames of C clips, concatenated (clip c is rows
+``offsets[c] : offsets[c] + lengths[c]``), 30 fps:
+
+- the reactor's reference (what the humanoid tracks), recomputed with the humanoid model's bone
+  offsets (``skeleton.forward_kinematics`` of the clip's local rotations with
+  ``skeleton.rest_offsets(scale)``), so a reference is exactly reachable by the model:
+  ``joints (F, 22, 3)``, local rotations ``local_quats (F, 22, 4)``, global rotations
+  ``global_quats (F, 22, 4)``, joint linear velocities ``joint_vel (F, 22, 3)`` (m/s) and
+  angular velocities ``joint_angvel (F, 22, 3)`` (rad/s, world frame), the root's linear
+  velocity ``root_vel (F, 3)`` (world) and angular velocity ``root_angvel_local (F, 3)`` (in the
+  root's own frame, as MuJoCo's free-joint qvel[3:6] wants it), hinge velocities
+  ``hinge_vel (F, 63)`` (qvel[6:] order). Velocities are forward finite differences
+  (frame t -> t+1; the last frame of a clip repeats the previous one's).
+- the actor: ``actor (F, 22, 3)`` (captured joints) and ``pred_actor (F, 22, 3)``, the planner's
+  predicted actor (defaults to the real actor); ``present (C,)`` is False for single-person
+  clips, whose actor is a standing pose ``ABSENT_DISTANCE`` (100 m) away along +X.
+
+Retargeting: a clip whose reactor has body scale ``s_clip`` is played on a model of scale
+``s_model`` by scaling the whole scene (reactor root trajectory and the actor) by
+``s_model / s_clip`` about the world origin; the floor (z = 0, the toe joints of a planted foot)
+stays the floor.
+
+Builders: :func:`from_interactions` (synthetic set and planner outputs -- the same
+``Interaction`` container, planner outputs optionally with the planner's predicted actor),
+:func:`from_motions` (single-person captures, e.g. CMU; local rotations from
+``data.ik.rotations_from_positions`` where the Motion has none). Look-ups :func:`sample` and
+:func:`frame` are jit-able pure functions of the library (a pytree).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+
+from humanx_jax import rotations as R
+from humanx_jax import skeleton as S
+from humanx_jax.motion import Interaction, Motion, MotionFormatError
+
+from envs import humanoid as H
+
+FPS = 30.0
+ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
+MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track
+
+
+@struct.dataclass
+class MotionLib:
+    """Concatenated reference clips (a pytree of jnp arrays; F frames, C clips)."""
+
+    joints: jax.Array            # (F, 22, 3) reactor reference joint positions (model offsets)
+    local_quats: jax.Array       # (F, 22, 4) reactor local rotations (joint 0 global)
+    global_quats: jax.Array      # (F, 22, 4) reactor global joint rotations
+    joint_vel: jax.Array         # (F, 22, 3) m/s, world
+    joint_angvel: jax.Array      # (F, 22, 3) rad/s, world
+    root_vel: jax.Array          # (F, 3) m/s, world
+    root_angvel_local: jax.Array  # (F, 3) rad/s, root frame (free-joint qvel[3:6])
+    hinge_vel: jax.Array         # (F, 63) rad/s, qvel[6:] order
+    actor: jax.Array             # (F, 22, 3) captured actor joints
+    pred_actor: jax.Array        # (F, 22, 3) the planner's predicted actor (default: actor)
+    offsets: jax.Array           # (C,) int32 first row of each clip
+    lengths: jax.Array           # (C,) int32 frames per clip
+    present: jax.Array           # (C,) bool: clip has a real actor
+    clip_of_frame: jax.Array     # (F,) int32
+    scale: float = struct.field(pytree_node=False, default=1.0)
+    names: tuple = struct.field(pytree_node=False, default=())
+
+    @property
+    def num_clips(self) -> int:
+        return int(self.lengths.shape[0])
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.joints.shape[0])
+
+
+@struct.dataclass
+class Frame:
+    """One reference frame (all fields as in :class:`MotionLib`, without the frame axis)."""
+
+    joints: jax.Array            # (22, 3)
+    local_quats: jax.Array       # (22, 4)
+    global_quats: jax.Array      # (22, 4)
+    joint_vel: jax.Array         # (22, 3)
+    joint_angvel: jax.Array      # (22, 3)
+    root_vel: jax.Array          # (3,)
+    root_angvel_local: jax.Array  # (3,)
+    hinge_vel: jax.Array         # (63,)
+    actor: jax.Array             # (22, 3)
+    pred_actor: jax.Array        # (22, 3)
+    present: jax.Array           # () bool
+
+
+# --------------------------------------------------------------------------------------------
+def standing_local_quats(yaw: float = 0.0) -> np.ndarray:
+    """Local rotations of the relaxed standing pose (arms down 80 deg, as
+    ``skeleton.standing_pose``), facing ``yaw``. -> (22, 4) float32."""
+    q = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (S.NUM_JOINTS, 1))
+    ang = np.deg2rad(80.0)
+    q[16] = [np.cos(-ang / 2), np.sin(-ang / 2), 0.0, 0.0]
+    q[17] = [np.cos(ang / 2), np.sin(ang / 2), 0.0, 0.0]
+    q[0] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
+    return q
+
+
+def standing_motion(num_frames: int, scale: float = 1.0, root_xy=(0.0, 0.0),
+                    yaw: float = 0.0) -> Motion:
+    """A still standing clip on the model's floor convention (soles on z = 0): the pose of
+    :func:`standing_local_quats` with the pelvis at ``humanoid.standing_root_height(scale)``."""
+    q = standing_local_quats(yaw)
+    root = np.array([root_xy[0], root_xy[1], H.standing_root_height(scale)], np.float32)
+    with jax.ensure_compile_time_eval():  # concrete even when first called under a jit trace
+        pos, _ = S.forward_kinematics(q, root, S.rest_offsets(scale))
+        pos = np.asarray(pos, np.float32)
+    return Motion(joints=np.repeat(pos[None], num_frames, 0),
+                  rotations=np.repeat(q[None], num_frames, 0), scale=scale, name="standing")
+
+
+def _absent_actor(num_frames: int, scale: float) -> np.ndarray:
+    """Standing actor ABSENT_DISTANCE away along +X, facing -X. -> (T, 22, 3)."""
+    return standing_motion(num_frames, scale, (ABSENT_DISTANCE, 0.0), np.pi).joints
+
+
+def _fd(x: np.ndarray) -> np.ndarray:
+    """Forward difference along axis 0 times FPS, last row repeated. x: (T, ...) -> (T, ...)."""
+    if len(x) < 2:
+        return np.zeros_like(x)
+    d = (x[1:] - x[:-1]) * FPS
+    return np.concatenate([d, d[-1:]], 0)
+
+
+def _quat_fd(q_from: np.ndarray, q_to: np.ndarray, local: bool) -> np.ndarray:
+    """Angular velocity taking q_from to q_to in one frame: world frame (q_to q_from^-1) or the
+    body frame (q_from^-1 q_to). q_*: (..., 4) -> (..., 3) rad/s."""
+    dq = (R.quat_mul(R.quat_conj(q_from), q_to) if local
+          else R.quat_mul(q_to, R.quat_conj(q_from)))
+    return np.asarray(R.quat_to_axis_angle(dq)) * FPS
+
+
+def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray,
+                 pred: np.ndarray, scale: float) -> dict:
+    """Per-clip arrays (see MotionLib) from local rotations (T, 22, 4), root (T, 3), actor and
+    predicted actor (T, 22, 3), all already at the model scale."""
+    T = len(rot)
+    if T < MIN_CLIP_FRAMES:
+        raise MotionFormatError(f"envs/motion_lib.py: clip {name!r} has {T} frame(s); "
+                                f"need at least {MIN_CLIP_FRAMES}")
+    for what, a in (("rotations", rot), ("root", root), ("actor", actor), ("predicted actor", pred)):
+        bad = ~np.isfinite(a.reshape(T, -1)).all(-1)
+        if bad.any():
+            raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: non-finite {what} at "
+                                    f"frame {int(np.argmax(bad))}")
+    norms = np.linalg.norm(rot, axis=-1)
+    if np.abs(norms - 1).max() > 1e-2:
+        f = int(np.argmax(np.abs(norms - 1).max(-1)))
+        raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: rotations are not unit "
+                                f"quaternions at frame {f}")
+    rot = np.asarray(R.quat_normalize(rot), np.float32)
+    pos, glob = S.forward_kinematics(rot, root, S.rest_offsets(scale))
+    pos, glob = np.asarray(pos, np.float32), np.asarray(glob, np.float32)
+    hinge = np.asarray(H.hinge_targets(rot), np.float64)           # (T, 63)
+    dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]))) * FPS      # wrapped differences
+    hinge_vel = np.concatenate([dh, dh[-1:]], 0).astype(np.float32)
+    ang_w = _quat_fd(glob[:-1], glob[1:], local=False)
+    ang_w = np.concatenate([ang_w, ang_w[-1:]], 0)
+    ang_l = _quat_fd(rot[:-1, 0], rot[1:, 0], local=True)
+    ang_l = np.concatenate([ang_l, ang_l[-1:]], 0)
+    return dict(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),
+                joint_angvel=ang_w.astype(np.float32), root_vel=_fd(pos[:, 0]),
+                root_angvel_local=ang_l.astype(np.float32), hinge_vel=hinge_vel,
+                actor=actor.astype(np.float32), pred_actor=pred.astype(np.float32))
+
+
+def _assemble(per_clip: list[dict], present: list[bool], names: list[str],
+              scale: float) -> MotionLib:
+    if not per_clip:
+        raise MotionFormatError("envs/motion_lib.py: no clips given")
+    lengths = np.array([len(c["joints"]) for c in per_clip], np.int32)
+    offsets = np.concatenate([[0], np.cumsum(lengths)[:-1]]).astype(np.int32)
+    cat = {k: jnp.asarray(np.concatenate([c[k] for c in per_clip], 0)) for k in per_clip[0]}
+    return MotionLib(**cat, offsets=jnp.asarray(offsets), lengths=jnp.asarray(lengths),
+                     present=jnp.asarray(np.array(present, bool)),
+                     clip_of_frame=jnp.asarray(np.repeat(np.arange(len(lengths)), lengths)
+                                               .astype(np.int32)),
+                     scale=float(scale), names=tuple(names))
+
+
+def _rotations_of(m: Motion, name: str) -> np.ndarray:
+    if m.rotations is not None:
+        return np.asarray(m.rotations, np.float32)
+    from humanx_jax.data.ik import rotations_from_positions
+    return np.asarray(rotations_from_positions(m.joints), np.float32)
+
+
+def _check_fps(m: Motion, name: str) -> None:
+    if abs(m.fps - FPS) > 1e-3:
+        raise MotionFormatError(f"envs/motion_lib.py: clip {name!r} is at {m.fps} fps; the "
+                                f"tracking env needs {FPS} (data.loaders.to_fps)")
+
+
+def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
+                      predicted_actors: Sequence[np.ndarray] | None = None) -> MotionLib:
+    """Library of two-person clips (synthetic set, planner outputs); the reactor is tracked.
+
+    items: Interactions at 30 fps; reactor local rotations are used where present (else
+        inverse kinematics from the joints).
+    scale: the humanoid model's body scale.
+    predicted_actors: optional, one (T_i, 22, 3) array per item (the planner's predicted actor,
+        in the item's world frame); default = the real actor.
+    """
+    if predicted_actors is not None and len(predicted_actors) != len(items):
+        raise ValueError(f"envs/motion_lib.py: {len(predicted_actors)} predicted actors for "
+                         f"{len(items)} interactions")
+    per, names = [], []
+    for i, it in enumerate(items):
+        name = it.name or f"interaction {i}"
+        _check_fps(it.reactor, name)
+        k = scale / it.reactor.scale
+        rot = _rotations_of(it.reactor, name)
+        actor = it.actor.joints * k
+        pred = actor if predicted_actors is None else np.asarray(predicted_actors[i], np.float32) * k
+        if pred.shape != actor.shape:
+            raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: predicted actor shape "
+                                    f"{pred.shape} != actor {actor.shape}")
+        per.append(_clip_arrays(name, rot, it.reactor.joints[:, 0] * k, actor, pred, scale))
+        names.append(name)
+    return _assemble(per, [True] * len(per), names, scale)
+
+
+def from_motions(motions: Sequence[Motion], scale: float = 1.0) -> MotionLib:
+    """Library of single-person clips (e.g. CMU captures): the actor is absent (a standing pose
+    ABSENT_DISTANCE away, ``present`` False). motions: Motions at 30 fps."""
+    per, names = [], []
+    for i, m in enumerate(motions):
+        name = m.name or f"motion {i}"
+        _check_fps(m, name)
+        k = scale / m.scale
+        rot = _rotations_of(m, name)
+        actor = _absent_actor(m.num_frames, scale)
+        per.append(_clip_arrays(name, rot, m.joints[:, 0] * k, actor, actor, scale))
+        names.append(name)
+    return _assemble(per, [False] * len(per), names, scale)
+
+
+def concatenate(libs: Sequence[MotionLib]) -> MotionLib:
+    """One library of several (same scale), clips in order."""
+    if not libs or len({lb.scale for lb in libs}) != 1:
+        raise ValueError("envs/motion_lib.py: concatenate needs >= 1 library, all one scale")
+    fields = ("joints", "local_quats", "global_quats", "joint_vel", "joint_angvel", "root_vel",
+              "root_angvel_local", "hinge_vel", "actor", "pred_actor")
+    cat = {k: jnp.concatenate([getattr(lb, k) for lb in libs], 0) for k in fields}
+    lengths = jnp.concatenate([lb.lengths for lb in libs])
+    offsets = jnp.concatenate([jnp.zeros(1, jnp.int32), jnp.cumsum(lengths)[:-1].astype(jnp.int32)])
+    return MotionLib(**cat, offsets=offsets, lengths=lengths,
+                     present=jnp.concatenate([lb.present for lb in libs]),
+                     clip_of_frame=jnp.repeat(jnp.arange(len(lengths), dtype=jnp.int32),
+                                              np.asarray(lengths)),
+                     scale=libs[0].scale, names=sum((lb.names for lb in libs), ()))
+
+
+# --------------------------------------------------------------------------------------------
+def sample(lib: MotionLib, rng, min_remaining: int = 1):
+    """A random clip (uniform over clips) and start frame (uniform over the frames that leave at
+    least ``min_remaining`` frames after it, clamped at 0). -> (clip () int32, start () int32)."""
+    k1, k2 = jax.random.split(rng)
+    clip = jax.random.randint(k1, (), 0, lib.lengths.shape[0])
+    hi = jnp.maximum(lib.lengths[clip] - min_remaining, 1)
+    start = jax.random.randint(k2, (), 0, hi)
+    return clip.astype(jnp.int32), start.astype(jnp.int32)
+
+
+def frame_index(lib: MotionLib, clip, t):
+    """Row of (clip, t), t clamped to [0, length - 1]. clip, t: () int -> () int32."""
+    t = jnp.clip(t, 0, lib.lengths[clip] - 1)
+    return (lib.offsets[clip] + t).astype(jnp.int32)
+
+
+def frame(lib: MotionLib, clip, t) -> Frame:
+    """Reference frame t of clip (clamped at the clip's ends). clip, t: () int -> Frame."""
+    i = frame_index(lib, clip, t)
+    return Frame(joints=lib.joints[i], local_quats=lib.local_quats[i],
+                 global_quats=lib.global_quats[i], joint_vel=lib.joint_vel[i],
+                 joint_angvel=lib.joint_angvel[i], root_vel=lib.root_vel[i],
+                 root_angvel_local=lib.root_angvel_local[i], hinge_vel=lib.hinge_vel[i],
+                 actor=lib.actor[i], pred_actor=lib.pred_actor[i], present=lib.present[clip])

@@ -1,0 +1,411 @@
+"""Actor-aware motion-tracking environment on the MJX humanoid (pure JAX, Brax ``Env`` interface).
+
+``TrackingEnv(lib, config)`` implements ``brax.envs.base.Env`` (``reset``, ``step``,
+``observation_size``, ``action_size``, ``backend``) without brax's pipeline classes: the
+``pipeline_state`` is the ``mjx.Data`` of the humanoid. Use it with brax PPO after
+``train.brax_compat.apply()``.
+
+Episode. ``reset(rng)`` samples a clip and a start frame (``motion_lib.sample``), puts the
+humanoid on the reference (``qpos = humanoid.qpos_from_pose(local rotations, root)``, ``qvel``
+from the reference's forward finite differences), and with probability
+``config.mismatch_prob`` replaces the predicted actor by another clip's/time's predicted actor
+(its pose, moved in the ground plane so its root is at the real actor's root: a plausible place,
+the wrong motion -- the paper's "huge observation noise via mismatching"). ``info["t"]`` is the
+reference frame the humanoid is on.
+
+``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
+reference frame's* hinge targets: ``ctrl = humanoid.hinge_targets(ref[t+1]) +
+config.action_scale * action`` (radians; the actuators clip ctrl to the joint ranges); 4 MJX
+substeps (``lax.fori_loop``), then the kinematics of the final qpos (``mjx.kinematics``,
+``com_pos``, ``com_vel``), and ``t <- t+1``. Reward and termination compare the humanoid with
+``ref[t]``; the observation's goal is ``ref[t+1]``.
+
+Observation (``OBS_SIZE`` = 989 floats), everything in the reactor's heading frame (origin
+at the simulated pelvis, rotated by minus the yaw of the pelvis' x axis; z stays up), so a
+rotation of the whole scene about Z leaves it unchanged:
+
+====================  =====  ===============================================================
+slice                 size   content
+====================  =====  ===============================================================
+[0:1]                   1    pelvis height (m)
+[1:64]                 63    joints 1..21 relative to the pelvis
+[64:196]              132    22 body (joint) global rotations, 6D
+[196:262]              66    22 joint linear velocities (m/s)
+[262:328]              66    22 joint angular velocities (rad/s)
+[328:394]              66    goal: ref[t+1] joints - simulated joints
+[394:460]              66    goal: ref[t+1] joints relative to the simulated pelvis
+[460:592]             132    goal: rotation differences ref * sim^-1 (heading frame), 6D
+[592:724]             132    goal: ref[t+1] global rotations, 6D
+[724:790]              66    goal: ref[t+1] joint velocities - simulated
+[790:856]              66    goal: ref[t+1] joint angular velocities - simulated
+[856:922]              66    real (captured, noisy) actor joints relative to the pelvis
+[922:988]              66    planner's predicted actor joints relative to the pelvis
+[988:989]               1    actor present (1) / absent (0)
+====================  =====  ===============================================================
+
+Actor vectors longer than ``ACTOR_OBS_RANGE`` (5 m) are shortened to that length (an absent
+actor, 100 m away, reads as "5 m away"). ``OBS_SLICES`` names the slices.
+
+Reward (see :func:`reward_terms`), with ``pos`` the mean over the 22 joints of the squared
+position error (m^2), ``rot`` the mean squared geodesic angle of the global rotations (rad^2),
+``vel``/``angvel`` mean squared velocity errors:
+
+    r_phc = 0.5 exp(-100 pos) + 0.3 exp(-10 rot) + 0.1 exp(-0.1 vel) + 0.1 exp(-0.1 angvel)
+            - power_weight * sum |actuator_force * hinge qvel|
+    w = present * (1 - S) / 2,  S = mean over joints 1..21 of the cosine similarity of the
+        predicted and the (noisy) real actor's joint positions relative to their own pelvis
+        (the paper's S_C at the current frame; T = 1 in its average). w = 0 when they agree,
+        1/2 for orthogonal, 1 for opposite.
+    r_default = 0.5 exp(-100 mean_j |p_default_j - p_j|^2): p_default the standing pose
+        (arms down) at the simulated pelvis' ground position and heading, pelvis at standing
+        height. (The paper writes exp(-100 |.|); we square it like PHC's position term --
+        with the plain norm the term is ~0 for any error above a few cm.)
+    r_root = -present * max(0, 0.4 - d) / 0.4, d = ground-plane distance of the reactor's and
+        the real actor's pelvis: our reading of the paper's max(|p_real_root - p_root|, 0.4) as
+        "no reward (zero) beyond 0.4 m", a penalty growing linearly to -1 at contact.
+    reward = (1 - w) r_phc + w (r_default + r_root).
+
+Termination: training (``config.eval_mode`` False): any joint more than
+``termination_distance`` (0.25 m) from ``ref[t]``; eval: the mean joint distance above
+``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
+non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
+(1 while the mean error has stayed <= 0.5 m this episode), ``actor_contacts`` (reactor joints
+within ``contact_distance`` of the actor's bone segments: a cheap interpenetration proxy),
+and ``r_phc``, ``w``, ``r_root``.
+
+Note on brax's ``AutoResetWrapper``: it resets a finished env to the state its episode started
+from (not a new clip); clip variety comes from the number of parallel envs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from brax.envs import base as brax_base
+from mujoco import mjx
+
+from humanx_jax import rotations as R
+from humanx_jax import skeleton as S
+
+from envs import humanoid as H
+from envs import motion_lib as ML
+
+ACTOR_OBS_RANGE = 5.0
+NJ = S.NUM_JOINTS
+_BONES = np.array([(j, S.PARENTS[j]) for j in range(1, NJ)], np.int32)   # (21, 2)
+
+OBS_SLICES: dict[str, slice] = {}
+_o = 0
+for _name, _n in (("root_height", 1), ("joints", 63), ("rotations", 132), ("lin_vel", 66),
+                  ("ang_vel", 66), ("goal_pos_diff", 66), ("goal_pos", 66),
+                  ("goal_rot_diff", 132), ("goal_rot", 132), ("goal_vel_diff", 66),
+                  ("goal_angvel_diff", 66), ("actor_real", 66), ("actor_pred", 66),
+                  ("actor_present", 1)):
+    OBS_SLICES[_name] = slice(_o, _o + _n)
+    _o += _n
+OBS_SIZE = _o
+PROPRIO_SIZE = OBS_SLICES["ang_vel"].stop
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """Tracking env settings (plain data)."""
+
+    scale: float = 1.0                  # humanoid body scale (must equal the library's)
+    episode_length: int = 300           # control steps (brax's EpisodeWrapper truncates)
+    termination_distance: float = 0.25  # m, any joint (training)
+    eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
+    eval_threshold: float = 0.5         # m
+    action_scale: float = 0.3           # rad per unit action around the reference targets
+    actor_noise_std: float = 0.01       # m, Gaussian noise on the observed real actor
+    mismatch_prob: float = 0.1          # P(predicted actor from another clip/time)
+    # reward
+    w_pos: float = 0.5
+    w_rot: float = 0.3
+    w_vel: float = 0.1
+    w_angvel: float = 0.1
+    k_pos: float = 100.0
+    k_rot: float = 10.0
+    k_vel: float = 0.1
+    k_angvel: float = 0.1
+    power_weight: float = 1e-5          # per W of sum |tau * qdot|
+    default_weight: float = 0.5
+    k_default: float = 100.0
+    root_radius: float = 0.4            # m
+    actor_aware: bool = True            # False: reward = r_phc only
+    contact_distance: float = 0.1       # m, actor-contact proxy metric
+    # physics
+    solver_iterations: int = H.SOLVER_ITERATIONS
+    ls_iterations: int = H.SOLVER_LS_ITERATIONS
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass
+class Kinematics:
+    """The humanoid's joints as the env reads them (world frame)."""
+
+    joints: jax.Array    # (22, 3)
+    quats: jax.Array     # (22, 4) global rotations
+    lin_vel: jax.Array   # (22, 3) m/s
+    ang_vel: jax.Array   # (22, 3) rad/s
+
+
+def kinematics_of(data) -> Kinematics:
+    """Joint positions, rotations and velocities from an mjx.Data whose xpos/xquat/cvel/
+    subtree_com are current. cvel rows are [angular; linear at subtree_com of the root body]."""
+    b = jnp.asarray(H.BODY_OF_JOINT)
+    jp = data.xpos[b]
+    cv = data.cvel[b]
+    ang = cv[:, :3]
+    lin = cv[:, 3:] + jnp.cross(ang, jp - data.subtree_com[H.BODY_OF_JOINT[0]])
+    return Kinematics(jp, data.xquat[b], lin, ang)
+
+
+def heading_quat_inv(root_quat):
+    """Rotation taking world vectors into the heading frame of a pelvis rotation.
+    root_quat: (4,) -> (4,) = yaw_to_quat(-yaw of the pelvis' x axis)."""
+    fwd = R.quat_rotate(root_quat, jnp.array([1.0, 0.0, 0.0], root_quat.dtype))
+    yaw = jnp.arctan2(fwd[1], fwd[0])
+    return R.yaw_to_quat(-yaw)
+
+
+def _clip_len(v, r):
+    n = jnp.linalg.norm(v, axis=-1, keepdims=True)
+    return v * jnp.minimum(1.0, r / jnp.maximum(n, 1e-9))
+
+
+def observation(sim: Kinematics, ref: ML.Frame, actor_obs, pred_obs, present):
+    """The observation vector (layout in the module docstring).
+
+    sim: the humanoid now; ref: the goal frame (ref[t+1]); actor_obs, pred_obs: (22, 3) real
+    (noisy) and predicted actor joints, world; present: () bool. -> (OBS_SIZE,) float32.
+    """
+    hq = heading_quat_inv(sim.quats[0])
+    rot = lambda v: R.quat_rotate(jnp.broadcast_to(hq, v.shape[:-1] + (4,)), v)  # noqa: E731
+    qrot = lambda q: R.quat_mul(jnp.broadcast_to(hq, q.shape), q)  # noqa: E731
+    root = sim.joints[0]
+    six = lambda q: R.quat_to_6d(q).reshape(-1)  # noqa: E731
+    diff = R.quat_mul(R.quat_mul(qrot(ref.global_quats), R.quat_conj(sim.quats)),
+                      jnp.broadcast_to(R.quat_conj(hq), sim.quats.shape))
+    parts = [
+        root[2:3],
+        rot(sim.joints[1:] - root).reshape(-1),
+        six(qrot(sim.quats)),
+        rot(sim.lin_vel).reshape(-1),
+        rot(sim.ang_vel).reshape(-1),
+        rot(ref.joints - sim.joints).reshape(-1),
+        rot(ref.joints - root).reshape(-1),
+        six(diff),
+        six(qrot(ref.global_quats)),
+        rot(ref.joint_vel - sim.lin_vel).reshape(-1),
+        rot(ref.joint_angvel - sim.ang_vel).reshape(-1),
+        _clip_len(rot(actor_obs - root), ACTOR_OBS_RANGE).reshape(-1),
+        _clip_len(rot(pred_obs - root), ACTOR_OBS_RANGE).reshape(-1),
+        jnp.asarray(present, jnp.float32)[None],
+    ]
+    return jnp.concatenate([jnp.asarray(p, jnp.float32) for p in parts])
+
+
+# --------------------------------------------------------------------------------------------
+# Reward pieces (pure)
+def phc_reward(sim: Kinematics, ref: ML.Frame, power, cfg: EnvConfig):
+    """PHC imitation reward. sim vs ref (same frame); power: () W. -> (r_phc (), errors dict)."""
+    pos = jnp.mean(jnp.sum((sim.joints - ref.joints) ** 2, -1))
+    rot = jnp.mean(R.quat_angle(sim.quats, ref.global_quats) ** 2)
+    vel = jnp.mean(jnp.sum((sim.lin_vel - ref.joint_vel) ** 2, -1))
+    ang = jnp.mean(jnp.sum((sim.ang_vel - ref.joint_angvel) ** 2, -1))
+    r = (cfg.w_pos * jnp.exp(-cfg.k_pos * pos) + cfg.w_rot * jnp.exp(-cfg.k_rot * rot)
+         + cfg.w_vel * jnp.exp(-cfg.k_vel * vel) + cfg.w_angvel * jnp.exp(-cfg.k_angvel * ang)
+         - cfg.power_weight * power)
+    return r, dict(pos=pos, rot=rot, vel=vel, angvel=ang)
+
+
+def actor_weight(pred, real, present):
+    """Adaptive weight w = present * (1 - S) / 2; S = mean over joints 1..21 of the cosine
+    similarity of pelvis-relative joint positions. pred, real: (22, 3); present: () -> ()."""
+    a = pred[1:] - pred[0]
+    b = real[1:] - real[0]
+    cos = jnp.sum(a * b, -1) / jnp.maximum(jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1), 1e-9)
+    return jnp.where(present, 0.5 * (1.0 - jnp.mean(cos)), 0.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _standing_rel(scale: float) -> np.ndarray:
+    """Standing pose joints (22, 3) facing +X with the pelvis at (0, 0, standing height)."""
+    return ML.standing_motion(1, scale).joints[0]
+
+
+def default_pose(root, root_quat, scale: float):
+    """The standing pose (motion_lib.standing_local_quats) at the pelvis' ground position and
+    heading, pelvis at standing height. root: (3,), root_quat: (4,) -> (22, 3)."""
+    yaw_q = R.quat_conj(heading_quat_inv(root_quat))
+    p = R.quat_rotate(jnp.broadcast_to(yaw_q, (NJ, 4)), jnp.asarray(_standing_rel(float(scale))))
+    return p + jnp.array([1.0, 1.0, 0.0]) * root
+
+
+def root_penalty(root, actor_root, present, radius: float = 0.4):
+    """-(radius - d)_+ / radius, d the ground-plane distance; 0 when absent. root, actor_root:
+    (3,) -> ()."""
+    d = jnp.linalg.norm((root - actor_root)[:2])
+    return jnp.where(present, -jnp.maximum(radius - d, 0.0) / radius, 0.0)
+
+
+def reward_terms(sim: Kinematics, ref: ML.Frame, real_obs, pred_obs, actor_root, present,
+                 power, cfg: EnvConfig):
+    """Total reward and its pieces. real_obs, pred_obs: (22, 3) observed real / predicted actor;
+    actor_root: (3,) true actor pelvis; present: (); power: () W. -> (reward (), dict)."""
+    r_phc, err = phc_reward(sim, ref, power, cfg)
+    w = actor_weight(pred_obs, real_obs, present) if cfg.actor_aware else jnp.zeros(())
+    dflt = default_pose(sim.joints[0], sim.quats[0], cfg.scale)
+    r_def = cfg.default_weight * jnp.exp(-cfg.k_default * jnp.mean(jnp.sum((dflt - sim.joints) ** 2, -1)))
+    r_root = root_penalty(sim.joints[0], actor_root, present, cfg.root_radius)
+    r = (1.0 - w) * r_phc + w * (r_def + r_root)
+    return r, dict(r_phc=r_phc, w=w, r_default=r_def, r_root=r_root, **err)
+
+
+def actor_contacts(joints, actor, dist: float):
+    """Number of reactor joints within ``dist`` of any actor bone segment. joints, actor:
+    (22, 3) -> () float."""
+    a, b = actor[_BONES[:, 0]], actor[_BONES[:, 1]]                    # (21, 3)
+    ab = b - a
+    ap = joints[:, None, :] - a[None]                                   # (22, 21, 3)
+    u = jnp.clip(jnp.sum(ap * ab, -1) / jnp.maximum(jnp.sum(ab * ab, -1), 1e-9), 0.0, 1.0)
+    d = jnp.linalg.norm(ap - u[..., None] * ab, axis=-1)
+    return jnp.sum(jnp.any(d < dist, -1)).astype(jnp.float32)
+
+
+def failed(joints, ref_joints, cfg: EnvConfig):
+    """Termination rule. Training: any joint farther than cfg.termination_distance from the
+    reference; cfg.eval_mode: the mean joint distance above cfg.eval_threshold.
+    joints, ref_joints: (..., 22, 3) -> (...,) bool."""
+    dist = jnp.linalg.norm(joints - ref_joints, axis=-1)
+    if cfg.eval_mode:
+        return jnp.mean(dist, -1) > cfg.eval_threshold
+    return jnp.any(dist > cfg.termination_distance, -1)
+
+
+# --------------------------------------------------------------------------------------------
+class TrackingEnv(brax_base.Env):
+    """Brax Env: the MJX humanoid tracking a MotionLib's reactor clips, actor-aware."""
+
+    def __init__(self, lib: ML.MotionLib, config: EnvConfig = EnvConfig()):
+        if abs(lib.scale - config.scale) > 1e-6:
+            raise ValueError(f"envs/tracking.py: library scale {lib.scale} != config scale "
+                             f"{config.scale}")
+        self.cfg = config
+        self.lib = lib
+        model = H.build_model(config.scale)
+        model.opt.iterations = int(config.solver_iterations)
+        model.opt.ls_iterations = int(config.ls_iterations)
+        self.mj_model = model
+        self.mx = mjx.put_model(model)
+
+    # brax interface ---------------------------------------------------------------------
+    @property
+    def observation_size(self) -> int:
+        return OBS_SIZE
+
+    @property
+    def action_size(self) -> int:
+        return H.NUM_ACTUATORS
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+    # helpers ----------------------------------------------------------------------------
+    def _refresh(self, data):
+        """Kinematics (positions, com, velocities) of data's current qpos/qvel."""
+        data = mjx.kinematics(self.mx, data)
+        data = mjx.com_pos(self.mx, data)
+        return mjx.com_vel(self.mx, data)
+
+    def _pred_actor(self, info, fr: ML.Frame, t):
+        lib = self.lib
+        other_t = info["pred_t0"] + (t - info["start"])
+        other = lib.pred_actor[ML.frame_index(lib, info["pred_clip"], other_t)]
+        moved = other + jnp.array([1.0, 1.0, 0.0]) * (fr.actor[0] - other[0])
+        return jnp.where(info["mismatch"], moved, fr.pred_actor)
+
+    def _actor_obs(self, info, fr: ML.Frame, t, key):
+        noise = self.cfg.actor_noise_std * jax.random.normal(key, (NJ, 3))
+        return fr.actor + noise, self._pred_actor(info, fr, t)
+
+    def pipeline_init(self, qpos, qvel):
+        """mjx.Data at (qpos (70,), qvel (69,)) with current kinematics and zero ctrl."""
+        d = mjx.make_data(self.mx)
+        d = d.replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu))
+        return self._refresh(d)
+
+    def reset_to(self, rng, clip, start) -> brax_base.State:
+        """Reset onto (clip, start) of the library. rng: key; clip, start: () int."""
+        lib, cfg = self.lib, self.cfg
+        k_mis, k_clip, k_noise, k_next = jax.random.split(rng, 4)
+        fr = ML.frame(lib, clip, start)
+        qpos = H.qpos_from_pose(fr.local_quats, fr.joints[0])
+        qvel = jnp.concatenate([fr.root_vel, fr.root_angvel_local, fr.hinge_vel])
+        data = self.pipeline_init(qpos, qvel)
+        data = data.replace(ctrl=H.hinge_targets(fr.local_quats))
+        pclip, pt0 = ML.sample(lib, k_clip)
+        info = dict(clip=jnp.asarray(clip, jnp.int32), start=jnp.asarray(start, jnp.int32),
+                    t=jnp.asarray(start, jnp.int32),
+                    mismatch=jax.random.uniform(k_mis) < cfg.mismatch_prob,
+                    pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next)
+        sim = kinematics_of(data)
+        obs = self._obs(info, sim, k_noise)
+        zero = jnp.zeros(())
+        metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
+                       success=jnp.ones(()),
+                       actor_contacts=actor_contacts(sim.joints, fr.actor, cfg.contact_distance),
+                       r_phc=zero, w=zero, r_root=zero)
+        return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
+                               metrics=metrics, info=info)
+
+    def _obs(self, info, sim, key):
+        t_goal = info["t"] + 1
+        goal = ML.frame(self.lib, info["clip"], t_goal)
+        now = ML.frame(self.lib, info["clip"], info["t"])
+        real, pred = self._actor_obs(info, now, info["t"], key)
+        return observation(sim, goal, real, pred, now.present)
+
+    def reset(self, rng) -> brax_base.State:
+        k1, k2 = jax.random.split(rng)
+        clip, start = ML.sample(self.lib, k1)
+        return self.reset_to(k2, clip, start)
+
+    def step(self, state: brax_base.State, action) -> brax_base.State:
+        cfg, lib, info = self.cfg, self.lib, state.info
+        t = info["t"] + 1
+        ref = ML.frame(lib, info["clip"], t)
+        ctrl = H.hinge_targets(ref.local_quats) + cfg.action_scale * jnp.clip(action, -1.0, 1.0)
+        data = state.pipeline_state.replace(ctrl=ctrl)
+        data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
+        power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
+        data = self._refresh(data)
+        sim = kinematics_of(data)
+        k_rew, k_obs, k_next = jax.random.split(info["rng"], 3)
+        info = {**info, "t": t, "rng": k_next}
+        real, pred = self._actor_obs(info, ref, t, k_rew)
+        reward, parts = reward_terms(sim, ref, real, pred, ref.actor[0], ref.present, power, cfg)
+
+        mean_d = jnp.mean(jnp.linalg.norm(sim.joints - ref.joints, axis=-1))
+        finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+        fail = failed(sim.joints, ref.joints, cfg) | ~finite
+        at_end = t >= lib.lengths[info["clip"]] - 1
+        done = (fail | at_end).astype(jnp.float32)
+        success = info["success"] * (mean_d <= cfg.eval_threshold) * finite
+        info = {**info, "success": success.astype(jnp.float32)}
+
+        obs = self._obs(info, sim, k_obs)
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        reward = jnp.where(finite, reward, 0.0)
+        metrics = dict(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
+                       actor_contacts=actor_contacts(sim.joints, ref.actor, cfg.contact_distance),
+                       r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"])
+        return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
+                             metrics=metrics, info=info)

@@ -1,0 +1,358 @@
+"""envs/motion_lib.py and envs/tracking.py: motion library look-ups, reward pieces against hand
+computations, and the real MJX tracking env (one env compiled once per module, XLA CPU opt
+level 0), plus a real brax PPO run in a subprocess."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import humanoid as H
+from envs import motion_lib as ML
+from envs import tracking as T
+from humanx_jax import rotations as R
+from humanx_jax import skeleton as S
+from humanx_jax.motion import Interaction, Motion, MotionFormatError
+
+REPO = Path(__file__).resolve().parents[1]
+OPT0 = {"xla_backend_optimization_level": "0"}
+
+
+def _standing_pair(n=90, gap=1.5):
+    """Reactor standing at the origin facing +X, actor standing ``gap`` m in front facing it."""
+    reactor = ML.standing_motion(n)
+    actor = ML.standing_motion(n, root_xy=(gap, 0.0), yaw=np.pi)
+    return Interaction(actor=actor, reactor=reactor, name="standing_pair")
+
+
+def _walking_motion(n=40, speed=1.0):
+    """Standing pose sliding along +X at ``speed`` m/s, yawing slowly (a single-person clip)."""
+    m = ML.standing_motion(n)
+    t = np.arange(n) / 30.0
+    rot = m.rotations.copy()
+    yaw = 0.3 * t
+    rot[:, 0] = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], -1)
+    root = np.stack([speed * t, 0 * t, np.full(n, H.standing_root_height())], -1)
+    pos, _ = S.forward_kinematics(rot, root.astype(np.float32), S.rest_offsets())
+    return Motion(joints=np.asarray(pos), rotations=rot, name="walk")
+
+
+@pytest.fixture(scope="module")
+def lib():
+    from humanx_jax.data.synth import generate_clip
+    clip = generate_clip("handshake", 3)
+    return ML.concatenate([ML.from_interactions([_standing_pair(), clip]),
+                           ML.from_motions([_walking_motion()])])
+
+
+CFG = T.EnvConfig(actor_noise_std=0.0, mismatch_prob=0.0)
+
+
+@pytest.fixture(scope="module")
+def env(lib):
+    e = T.TrackingEnv(lib, CFG)
+    key = jax.random.PRNGKey(0)
+    reset_to = jax.jit(e.reset_to).lower(key, jnp.int32(0), jnp.int32(0)).compile(OPT0)
+    s0 = reset_to(key, jnp.int32(0), jnp.int32(0))
+    step = jax.jit(e.step).lower(s0, jnp.zeros(e.action_size)).compile(OPT0)
+    return e, reset_to, step
+
+
+# --------------------------------------------------------------------------------------------
+# motion library
+def test_motion_lib_layout_and_lookups(lib):
+    assert lib.num_clips == 3
+    lengths = np.asarray(lib.lengths)
+    assert lengths[0] == 90 and lengths[2] == 40 and lengths[1] > 100
+    np.testing.assert_array_equal(np.asarray(lib.offsets), [0, 90, 90 + lengths[1]])
+    assert lib.num_frames == lengths.sum()
+    np.testing.assert_array_equal(np.asarray(lib.present), [True, True, False])
+    for k in ("joints", "joint_vel", "joint_angvel", "actor", "pred_actor"):
+        assert getattr(lib, k).shape == (lib.num_frames, 22, 3), k
+    assert lib.local_quats.shape == lib.global_quats.shape == (lib.num_frames, 22, 4)
+    assert lib.hinge_vel.shape == (lib.num_frames, 63)
+    # predicted actor defaults to the real one; absent actor far away (100 m)
+    np.testing.assert_array_equal(np.asarray(lib.pred_actor), np.asarray(lib.actor))
+    absent = np.asarray(ML.frame(lib, 2, 5).actor)
+    assert np.all(np.linalg.norm(absent[:, :2], axis=-1) > 99.0)
+    assert not bool(ML.frame(lib, 2, 5).present) and bool(ML.frame(lib, 1, 5).present)
+    # frame clamps at the clip's ends and never reads a neighbouring clip
+    f_end = jax.jit(lambda c, t: ML.frame(lib, c, t).joints)
+    np.testing.assert_array_equal(np.asarray(f_end(1, 10_000)),
+                                  np.asarray(lib.joints[90 + lengths[1] - 1]))
+    np.testing.assert_array_equal(np.asarray(f_end(2, -3)), np.asarray(lib.joints[90 + lengths[1]]))
+    # sample: in range, covers every clip
+    cs, ts = jax.vmap(lambda k: ML.sample(lib, k))(jax.random.split(jax.random.PRNGKey(1), 300))
+    cs, ts = np.asarray(cs), np.asarray(ts)
+    assert set(cs.tolist()) == {0, 1, 2}
+    assert np.all(ts >= 0) and np.all(ts < lengths[cs] - 1 + 1e-9)
+    # the reference is the model's FK: the standing clip has its soles (toe joints) on z = 0
+    np.testing.assert_allclose(np.asarray(lib.joints[0, [10, 11], 2]), 0.0, atol=1e-5)
+
+
+def test_motion_lib_velocities(lib):
+    # walking clip: 1 m/s along +X, yaw rate 0.3 rad/s about +Z
+    o = int(lib.offsets[2])
+    np.testing.assert_allclose(np.asarray(lib.root_vel[o:o + 39]), [[1.0, 0, 0]] * 39, atol=1e-3)
+    np.testing.assert_allclose(np.asarray(lib.root_angvel_local[o:o + 39]), [[0, 0, 0.3]] * 39,
+                               atol=1e-3)
+    np.testing.assert_allclose(np.asarray(lib.joint_angvel[o + 3]), [[0, 0, 0.3]] * 22, atol=1e-3)
+    # hinge velocities zero (the pose does not change), last frame repeats the previous one
+    np.testing.assert_allclose(np.asarray(lib.hinge_vel[o:o + 40]), 0.0, atol=1e-3)
+    np.testing.assert_array_equal(np.asarray(lib.root_vel[o + 39]), np.asarray(lib.root_vel[o + 38]))
+    # joint velocity is the finite difference of the joints
+    np.testing.assert_allclose(np.asarray(lib.joint_vel[o + 5]),
+                               30.0 * np.asarray(lib.joints[o + 6] - lib.joints[o + 5]), atol=1e-4)
+
+
+def test_motion_lib_bad_input_and_planner_actor():
+    pair = _standing_pair(10)
+    pred = pair.actor.joints + np.array([0.0, 0.5, 0.0], np.float32)
+    lb = ML.from_interactions([pair], predicted_actors=[pred])
+    np.testing.assert_allclose(np.asarray(lb.pred_actor), pred, atol=1e-6)
+    with pytest.raises(MotionFormatError, match="motion_lib.py.*1 frame"):
+        ML.from_motions([ML.standing_motion(1)])
+    bad = ML.standing_motion(10)
+    bad.rotations[7, 3] = np.nan
+    with pytest.raises(MotionFormatError, match="motion_lib.py.*'standing'.*frame 7"):
+        ML.from_motions([bad])
+    m = ML.standing_motion(10)
+    m.fps = 60.0
+    with pytest.raises(MotionFormatError, match="60.0 fps"):
+        ML.from_motions([m])
+    with pytest.raises(ValueError, match="predicted actors"):
+        ML.from_interactions([pair], predicted_actors=[pred, pred])
+    # scene retargeting: a reactor of scale 0.9 on a scale-1 model scales its trajectory
+    small = Interaction(actor=ML.standing_motion(5, 0.9, (1.0, 0.0), np.pi),
+                        reactor=ML.standing_motion(5, 0.9, (0.45, 0.0)), name="small")
+    ls = ML.from_interactions([small], scale=1.0)
+    np.testing.assert_allclose(np.asarray(ls.joints[0, 0]), [0.5, 0.0, H.standing_root_height()],
+                               atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ls.actor[0, 0, 0]), 1.0 / 0.9, atol=1e-5)
+
+
+# --------------------------------------------------------------------------------------------
+# reward pieces (pure functions, hand-computed)
+def _frame_of(lib, c, t):
+    return ML.frame(lib, c, t)
+
+
+def _sim_like(fr):
+    return T.Kinematics(fr.joints, fr.global_quats, fr.joint_vel, fr.joint_angvel)
+
+
+def test_phc_reward_known_values(lib):
+    fr = _frame_of(lib, 1, 30)
+    cfg = T.EnvConfig()
+    r, err = T.phc_reward(_sim_like(fr), fr, jnp.float32(0.0), cfg)
+    assert float(r) == pytest.approx(1.0, abs=1e-5)
+    r, _ = T.phc_reward(_sim_like(fr), fr, jnp.float32(200.0), cfg)
+    assert float(r) == pytest.approx(1.0 - 200.0 * cfg.power_weight, abs=1e-5)
+    # every joint 0.1 m off: pos = 0.01 m^2 -> 0.5 e^-1
+    sim = _sim_like(fr)
+    sim = T.Kinematics(sim.joints + jnp.array([0.1, 0.0, 0.0]), sim.quats, sim.lin_vel, sim.ang_vel)
+    r, err = T.phc_reward(sim, fr, jnp.float32(0.0), cfg)
+    assert float(err["pos"]) == pytest.approx(0.01, rel=1e-4)
+    assert float(r) == pytest.approx(0.5 * np.exp(-1.0) + 0.5, abs=1e-5)
+    # every body rotated 0.3 rad; velocities off by 2 m/s and 3 rad/s
+    dq = R.axis_angle_to_quat(jnp.array([0.0, 0.3, 0.0]))
+    sim = T.Kinematics(fr.joints, R.quat_mul(jnp.broadcast_to(dq, (22, 4)), fr.global_quats),
+                       fr.joint_vel + jnp.array([0.0, 2.0, 0.0]), fr.joint_angvel + 3.0 / np.sqrt(3))
+    r, err = T.phc_reward(sim, fr, jnp.float32(0.0), cfg)
+    assert float(err["rot"]) == pytest.approx(0.09, rel=1e-3)
+    assert float(err["vel"]) == pytest.approx(4.0, rel=1e-4)
+    assert float(err["angvel"]) == pytest.approx(9.0, rel=1e-4)
+    want = 0.5 + 0.3 * np.exp(-0.9) + 0.1 * np.exp(-0.4) + 0.1 * np.exp(-0.9)
+    assert float(r) == pytest.approx(want, abs=1e-4)
+
+
+def test_actor_weight_and_root_penalty():
+    real = np.zeros((22, 3), np.float32)
+    real[:, 0] = np.arange(22) * 0.05 + 2.0
+    real[0] = [2.0, 0.0, 0.9]
+    real[1:] = real[0] + np.stack([np.arange(1, 22) * 0.05, np.zeros(21), np.zeros(21)], -1)
+    same = T.actor_weight(real, real, True)
+    assert float(same) == pytest.approx(0.0, abs=1e-6)
+    ortho = real.copy()
+    ortho[1:] = real[0] + (real[1:] - real[0])[:, [1, 0, 2]]          # x -> y: orthogonal
+    assert float(T.actor_weight(ortho, real, True)) == pytest.approx(0.5, abs=1e-6)
+    opp = real.copy()
+    opp[1:] = real[0] - (real[1:] - real[0])
+    assert float(T.actor_weight(opp, real, True)) == pytest.approx(1.0, abs=1e-6)
+    assert float(T.actor_weight(opp, real, False)) == 0.0              # absent actor
+    # translation of the whole predicted actor does not matter (relative to its own root)
+    assert float(T.actor_weight(real + 3.0, real, True)) == pytest.approx(0.0, abs=1e-6)
+    # root penalty: zero beyond 0.4 m (ground plane), linear inside, -1 at contact
+    a = jnp.array([0.0, 0.0, 0.9])
+    assert float(T.root_penalty(jnp.array([0.5, 0.0, 0.0]), a, True)) == 0.0
+    assert float(T.root_penalty(jnp.array([0.0, 0.41, 0.9]), a, True)) == 0.0
+    assert float(T.root_penalty(jnp.array([0.2, 0.0, 0.5]), a, True)) == pytest.approx(-0.5)
+    assert float(T.root_penalty(a, a, True)) == pytest.approx(-1.0)
+    assert float(T.root_penalty(a, a, False)) == 0.0
+
+
+def test_reward_blend_and_default_pose(lib):
+    cfg = T.EnvConfig()
+    fr = _frame_of(lib, 0, 10)              # standing reactor, actor 1.5 m in front
+    sim = _sim_like(fr)
+    real = fr.actor
+    # default pose at the standing reactor is the reactor itself
+    dflt = T.default_pose(sim.joints[0], sim.quats[0], cfg.scale)
+    np.testing.assert_allclose(np.asarray(dflt), np.asarray(fr.joints), atol=1e-5)
+    r, parts = T.reward_terms(sim, fr, real, real, fr.actor[0], fr.present, 0.0, cfg)
+    assert float(parts["w"]) == pytest.approx(0.0, abs=1e-6) and float(r) == pytest.approx(1.0, abs=1e-5)
+    # an opposite prediction: w = 1 -> reward = r_default (0.5 here) + r_root (0: 1.5 m away)
+    opp = real.at[1:].set(real[0] - (real[1:] - real[0]))
+    r, parts = T.reward_terms(sim, fr, real, opp, fr.actor[0], fr.present, 0.0, cfg)
+    assert float(parts["w"]) == pytest.approx(1.0, abs=1e-5)
+    assert float(r) == pytest.approx(0.5, abs=1e-4)
+    # the actor right on the reactor's root: r_root = -1
+    r, parts = T.reward_terms(sim, fr, real, opp, sim.joints[0], fr.present, 0.0, cfg)
+    assert float(parts["r_root"]) == pytest.approx(-1.0) and float(r) == pytest.approx(-0.5, abs=1e-4)
+    # the contact proxy: reactor joints near actor bones
+    assert float(T.actor_contacts(fr.joints, fr.actor, 0.1)) == 0.0
+    assert float(T.actor_contacts(fr.joints, fr.joints, 0.1)) == 22.0
+
+
+def test_termination_rules():
+    ref = jnp.zeros((22, 3))
+    one = ref.at[20, 0].set(0.3)            # one joint 0.3 m off
+    train, ev = T.EnvConfig(), T.EnvConfig(eval_mode=True)
+    assert bool(T.failed(one, ref, train)) and not bool(T.failed(one, ref, ev))
+    assert not bool(T.failed(ref + jnp.array([0.2, 0.0, 0.0]), ref, train))
+    assert bool(T.failed(ref + jnp.array([0.6, 0, 0]), ref, ev))
+
+
+# --------------------------------------------------------------------------------------------
+# the env (real MJX)
+def test_reset_on_reference_and_observation(env, lib):
+    e, reset_to, step = env
+    assert e.observation_size == T.OBS_SIZE == 989 and e.action_size == 63 and e.backend == "mjx"
+    assert T.OBS_SLICES["actor_present"].stop == T.OBS_SIZE
+    for clip, start in ((1, 40), (0, 0), (2, 10)):
+        s = reset_to(jax.random.PRNGKey(clip), jnp.int32(clip), jnp.int32(start))
+        jp = np.asarray(H.joint_positions(s.pipeline_state))
+        ref = np.asarray(ML.frame(lib, clip, start).joints)
+        assert np.abs(jp - ref).max() < 0.02, (clip, np.abs(jp - ref).max())
+        assert s.obs.shape == (T.OBS_SIZE,) and np.all(np.isfinite(np.asarray(s.obs)))
+        o = np.asarray(s.obs)
+        assert o[T.OBS_SLICES["actor_present"]][0] == (1.0 if clip < 2 else 0.0)
+        # actor observation clipped to 5 m (absent actor 100 m away)
+        act = o[T.OBS_SLICES["actor_real"]].reshape(22, 3)
+        assert np.linalg.norm(act, axis=-1).max() <= T.ACTOR_OBS_RANGE + 1e-4
+        assert o[0] == pytest.approx(ref[0, 2], abs=0.02)
+    # qvel from finite differences: the walking clip's root moves at 1 m/s (world +X,
+    # rotated by the clip's yaw into... the free joint's linear qvel is world frame)
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(2), jnp.int32(10))
+    np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[:3]), [1.0, 0.0, 0.0], atol=1e-3)
+    np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[3:6]), [0, 0, 0.3], atol=1e-3)
+    # body velocities read from cvel agree with the reference velocities at reset
+    kin = T.kinematics_of(s.pipeline_state)
+    np.testing.assert_allclose(np.asarray(kin.lin_vel), np.asarray(ML.frame(lib, 2, 10).joint_vel),
+                               atol=0.02)
+
+
+def _rotate_scene(sim, fr, real, pred, yaw):
+    q = R.yaw_to_quat(jnp.float32(yaw))
+    rv = lambda v: R.quat_rotate(jnp.broadcast_to(q, v.shape[:-1] + (4,)), v)  # noqa: E731
+    rq = lambda x: R.quat_mul(jnp.broadcast_to(q, x.shape), x)  # noqa: E731
+    sim2 = T.Kinematics(rv(sim.joints), rq(sim.quats), rv(sim.lin_vel), rv(sim.ang_vel))
+    fr2 = fr.replace(joints=rv(fr.joints), global_quats=rq(fr.global_quats),
+                     joint_vel=rv(fr.joint_vel), joint_angvel=rv(fr.joint_angvel))
+    return sim2, fr2, rv(real), rv(pred)
+
+
+def test_observation_heading_invariance(env, lib):
+    e, reset_to, step = env
+    s = reset_to(jax.random.PRNGKey(3), jnp.int32(1), jnp.int32(60))
+    s = step(s, 0.3 * jnp.ones(63))                 # a non-trivial simulated state
+    sim = T.kinematics_of(s.pipeline_state)
+    fr = ML.frame(lib, 1, int(s.info["t"]) + 1)
+    real = fr.actor + 0.05
+    pred = fr.actor[::-1]
+    obs = jax.jit(T.observation)
+    o1 = np.asarray(obs(sim, fr, real, pred, fr.present))
+    for yaw in (0.7, -2.5, np.pi):
+        o2 = np.asarray(obs(*_rotate_scene(sim, fr, real, pred, yaw), fr.present))
+        np.testing.assert_allclose(o2, o1, atol=1e-4)
+    # ... and it does change when only the reactor turns (the actor does not)
+    sim2, fr2, _, _ = _rotate_scene(sim, fr, real, pred, 0.7)
+    o3 = np.asarray(obs(sim2, fr2, real, pred, fr.present))
+    assert np.abs(o3[T.OBS_SLICES["actor_real"]] - o1[T.OBS_SLICES["actor_real"]]).max() > 0.1
+
+
+def test_displaced_root_terminates(env, lib):
+    e, reset_to, step = env
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(5))
+    d = s.pipeline_state
+    d = d.replace(qpos=d.qpos.at[0].add(0.3))    # step's physics recomputes the kinematics
+    s2 = step(s.replace(pipeline_state=d), jnp.zeros(63))
+    assert float(s2.done) == 1.0
+    assert float(s2.metrics["tracking_error_mm"]) > 250.0
+    s3 = step(s, jnp.zeros(63))                      # undisplaced: alive
+    assert float(s3.done) == 0.0
+    assert set(s3.metrics) == set(s.metrics) and set(s3.info) == set(s.info)
+
+
+def test_zero_action_standing_stays_alive_30_steps(env, lib):
+    e, reset_to, step = env
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(0))
+    rewards, errs = [], []
+    for _ in range(30):
+        s = step(s, jnp.zeros(63))
+        assert float(s.done) == 0.0, int(s.info["t"])
+        rewards.append(float(s.reward))
+        errs.append(float(s.metrics["tracking_error_mm"]))
+    assert int(s.info["t"]) == 30
+    assert max(errs) < 60.0, errs                    # mm
+    assert min(rewards) > 0.6 and float(s.metrics["success"]) == 1.0
+    assert float(s.metrics["actor_contacts"]) == 0.0 and float(s.metrics["w"]) < 0.01
+    # the episode ends at the clip's last frame
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(88))
+    assert float(step(s, jnp.zeros(63)).done) == 1.0
+
+
+def test_brax_ppo_runs_on_the_tracking_env():
+    """A real brax PPO run (a few hundred env steps, tiny nets) in a fresh process with XLA's
+    CPU optimisation level 0 (halves the compile time)."""
+    code = textwrap.dedent("""
+        import functools, time
+        import numpy as np
+        from train import brax_compat
+        brax_compat.apply()
+        from brax.training.agents.ppo import networks as ppo_networks
+        from brax.training.agents.ppo import train as ppo
+        from envs import motion_lib as ML, tracking as T
+        from tests.test_tracking import _standing_pair, _walking_motion
+        lib = ML.concatenate([ML.from_interactions([_standing_pair()]),
+                              ML.from_motions([_walking_motion()])])
+        env = T.TrackingEnv(lib, T.EnvConfig(episode_length=20))
+        got = []
+        t0 = time.time()
+        net = functools.partial(ppo_networks.make_ppo_networks,
+                                policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,))
+        make_policy, params, metrics = ppo.train(
+            environment=env, num_timesteps=320, num_evals=1, episode_length=20, num_envs=8,
+            batch_size=8, num_minibatches=1, unroll_length=10, num_updates_per_batch=1,
+            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0,
+            network_factory=net, progress_fn=lambda s, m: got.append((s, dict(m))))
+        steps = got[-1][0]
+        assert steps >= 320, got
+        vals = [float(v) for v in got[-1][1].values() if np.ndim(v) == 0]
+        assert vals and all(np.isfinite(vals)), got
+        print("OK", steps, round(time.time() - t0, 1), sorted(got[-1][1])[:6])
+    """)
+    envv = dict(os.environ, XLA_FLAGS="--xla_backend_optimization_level=0", JAX_PLATFORMS="cpu",
+                PYTHONPATH=str(REPO))
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=envv, capture_output=True,
+                         text=True, timeout=400)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "OK" in res.stdout, res.stdout[-2000:]
