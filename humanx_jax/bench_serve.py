@@ -137,14 +137,15 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
 
 
 def bench_serve(args):
-    """CLI entry: ``humanx bench serve [--seconds S] [--actor FILE] [--text T] [--json]``."""
+    """CLI entry: ``humanx bench serve [--seconds S] [--actor FILE] [--fps F] [--text T] [--json]``."""
     from humanx_jax.live.server import make_source
 
-    src = make_source(args.actor or "synthetic:handshake:7")
+    src = make_source(args.actor or "synthetic:handshake:7", getattr(args, "fps", None))
     prompt = args.text if getattr(args, "text", None) is not None else src.text
-    print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}")
+    print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}",
+          flush=True)
     res = run_bench(src.joints, args.seconds, prompt, getattr(args, "checkpoint", None),
-                    getattr(args, "replan_every", 10))
+                    getattr(args, "replan_every", 10), log=lambda *a: print(*a, flush=True))
     if getattr(args, "json", False):
         print(json.dumps(res))
         return 0

@@ -8,6 +8,7 @@ import json
 import math
 import time
 import urllib.request
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -147,6 +148,8 @@ def test_layouts_map_to_smpl_and_y_up_converts():
     ('{"type": "actor", "t": 1, "up": "x_up", "joints": []}', "schema"),
     ('{"type": "actor", "t": 1, "joints": "abc"}', "schema"),
     ('{"type": "prompt", "text": 5}', "schema"),
+    ('{"type": "actor", "t": 1e999, "joints": []}', "schema"),            # t = inf
+    ('{"type": "actor", "t": ' + "9" * 400 + ', "joints": []}', "schema"),  # t beyond float
 ])
 def test_decode_and_schema_errors(msg, code):
     with pytest.raises(P.ProtocolError) as e:
@@ -158,6 +161,15 @@ def test_decode_and_schema_errors(msg, code):
     assert e.value.code == code and str(e.value)
     with pytest.raises(P.ProtocolError, match="limit"):
         P.decode("x" * (P.MAX_MESSAGE_BYTES + 1))
+
+
+def test_absurd_coordinates_are_missing(actor_clip):
+    rows = actor_clip[0].tolist()
+    rows[4] = [10 ** 400, 0, 0]       # an integer no float can hold
+    rows[5] = [1e6, 0.0, 0.0]         # a kilometre away
+    m = P.parse_actor(P.decode(json.dumps({"type": "actor", "t": 0, "joints": rows})))
+    assert m.confidence[4] == 0 and m.confidence[5] == 0 and m.confidence[6] == 1
+    assert np.isnan(m.joints[4]).all() and np.isfinite(m.joints[6]).all()
 
 
 def test_completer_fills_legs_and_keeps_last_good(actor_clip):
@@ -201,6 +213,17 @@ def test_file_source_replays_at_real_time_and_loops(actor_clip):
     assert syn.joints.shape[1:] == (22, 3) and syn.text
     with pytest.raises(FileNotFoundError, match="synthetic"):
         make_source("/no/such/file.bvh")
+
+
+def test_serve_refuses_remote_host_without_flag():
+    import argparse
+
+    from humanx_jax.live.server import cmd_serve
+
+    args = argparse.Namespace(host="0.0.0.0", port=0, allow_remote=False, actor="synthetic",
+                              text=None, checkpoint=None, seed=0, replan_every=10, fps=None)
+    with pytest.raises(ValueError, match="--allow-remote"):
+        cmd_serve(args)
 
 
 def test_warmup_pose_faces_actor():
@@ -403,3 +426,36 @@ def test_file_source_server_refuses_actor_frames(online, actor_clip):
         assert np.abs(acts[-1] - acts[0]).max() > 1e-3   # the replay moves in real time
     finally:
         th.close()
+
+
+CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu"
+
+
+def test_stream_real_cmu_capture_in_bvh_layout_y_up(server):
+    """A real capture (CMU 18_01, Y-up, BVH joint names) streamed as the ``cmu_bvh`` layout
+    with ``up: y_up``: the server's actor equals the BVH loader's mapping of the same frames."""
+    bvh_path = CMU / "amc2bvh" / "18_01.bvh"
+    if not bvh_path.exists():
+        pytest.skip("CMU data not present")
+    from humanx_jax.data import bvh as B
+    from humanx_jax.data.ops import Y_UP_TO_Z_UP_MATRIX
+
+    f = B.parse_bvh(bvh_path)
+    names = list(P.CMU_BVH_NAMES)
+    pos = B.bvh_forward_kinematics(f.skeleton, f.values[::4][:40], names) * B.CMU_UNIT  # 120 -> 30 fps
+    idx = f.skeleton.index
+    expected = B.map_joints(f.skeleton, pos, B.CMU_ASF_MAP) @ Y_UP_TO_Z_UP_MATRIX.T.astype(np.float64)
+    with connect(server.url) as ws:
+        r = Reader(ws)
+        for i in range(len(pos)):
+            joints = {n: pos[i, idx(n)].tolist() for n in names}
+            ws.send(json.dumps({"type": "actor", "t": i / 30, "layout": "cmu_bvh", "up": "y_up",
+                                "joints": joints}))
+            time.sleep(1 / 30)
+        r.pump(0.3)
+    assert not r.errors
+    assert_finite_frames(r.frames)
+    got = np.asarray(r.frames[-1]["actor"])
+    np.testing.assert_allclose(got, expected[-1], atol=2e-4)
+    height = got[15, 2] - min(got[7, 2], got[8, 2])
+    assert 1.2 < height < 1.9   # a standing human, Z-up, metres

@@ -128,6 +128,14 @@ class ActorMessage:
     confidence: np.ndarray
 
 
+def _as_float(x) -> float:
+    """A JSON number -> float; integers too large for a float become NaN (a missing value)."""
+    try:
+        return float(x)
+    except OverflowError:
+        return float("nan")
+
+
 def _number_array(value, what: str, n: int, width: int | None, names: tuple[str, ...] | None,
                   fill: float) -> np.ndarray:
     """A JSON list (or, with ``names``, a name->value dict) -> float array (n,) or (n, width).
@@ -159,7 +167,7 @@ def _number_array(value, what: str, n: int, width: int | None, names: tuple[str,
         if width is None:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ProtocolError("schema", f"{what}[{i}] must be a number or null")
-            out[i] = float(v)
+            out[i] = _as_float(v)
         else:
             if not (isinstance(v, list) and len(v) == width):
                 raise ProtocolError("schema", f"{what}[{i}] must be a list of {width} numbers or null")
@@ -169,7 +177,7 @@ def _number_array(value, what: str, n: int, width: int | None, names: tuple[str,
                 elif isinstance(x, bool) or not isinstance(x, (int, float)):
                     raise ProtocolError("schema", f"{what}[{i}][{j}] must be a number or null")
                 else:
-                    out[i, j] = float(x)
+                    out[i, j] = _as_float(x)
     return out
 
 
@@ -180,7 +188,7 @@ def parse_actor(msg: dict) -> ActorMessage:
     joint missing (they are data faults, not schema errors). Raises ProtocolError on schema faults.
     """
     t = msg.get("t")
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(_as_float(t)):
         raise ProtocolError("schema", "actor.t must be a finite number (seconds)")
     layout_name = msg.get("layout", "smpl22")
     if layout_name not in LAYOUTS:
@@ -207,7 +215,7 @@ def parse_actor(msg: dict) -> ActorMessage:
         pos = pos @ Y_UP_TO_Z_UP_MATRIX.T.astype(np.float64)
     joints, c = _gather(layout, pos, conf)
     joints[c <= 0.0] = np.nan
-    return ActorMessage(float(t), joints.astype(np.float32), c.astype(np.float32))
+    return ActorMessage(_as_float(t), joints.astype(np.float32), c.astype(np.float32))
 
 
 def parse_prompt(msg: dict) -> str | None:
