@@ -71,6 +71,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.planner.bench:bench_planner"))
 
+    p = bsub.add_parser("serve", help="live server fed at 30 Hz from a capture: rate, frame time, "
+                        "latency, RSS")
+    p.add_argument("--seconds", type=float, default=300.0)
+    p.add_argument("--actor", default=None, help="capture FILE (default: built-in example)")
+    p.add_argument("--fps", type=float, default=None)
+    p.add_argument("--text", default=None)
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--replan-every", type=int, default=10)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(func=_lazy("humanx_jax.bench_serve:bench_serve"))
+
     # humanx train ...
     train = sub.add_parser("train", help="training")
     tsub = train.add_subparsers(dest="train_command", required=True)
@@ -120,6 +131,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=None, help="only the first N frames (30 fps)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
+
+    # humanx serve
+    p = sub.add_parser("serve", help="live mode: WebSocket actor stream in, reactor out at 30 Hz, "
+                       "browser viewer")
+    p.add_argument("--actor", default=None,
+                   help="replay FILE (looping) or 'synthetic[:KIND[:SEED]]' (built-in example); "
+                        "default: actor frames from WebSocket clients")
+    p.add_argument("--fps", type=float, default=None, help="source frame rate override for FILE")
+    p.add_argument("--host", default="127.0.0.1")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="required with a --host other than 127.0.0.1/localhost/::1")
+    p.add_argument("--port", type=int, default=8765)
+    p.add_argument("--text", default=None, help="initial prompt (default: the source's text)")
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--replan-every", type=int, default=10, help="frames between plans")
+    p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
     # humanx demo
     p = sub.add_parser("demo", help="the main job on built-in data: plan a reactor, write npz + video")
