@@ -31,6 +31,7 @@ Builders: :func:`from_interactions` (synthetic set and planner outputs -- the sa
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Sequence
 
 import jax
@@ -40,6 +41,7 @@ from flax import struct
 
 from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
+from humanx_jax.data.loaders import call_bucketed
 from humanx_jax.motion import Interaction, Motion, MotionFormatError
 
 from envs import humanoid as H
@@ -134,12 +136,24 @@ def _fd(x: np.ndarray) -> np.ndarray:
     return np.concatenate([d, d[-1:]], 0)
 
 
-def _quat_fd(q_from: np.ndarray, q_to: np.ndarray, local: bool) -> np.ndarray:
-    """Angular velocity taking q_from to q_to in one frame: world frame (q_to q_from^-1) or the
-    body frame (q_from^-1 q_to). q_*: (..., 4) -> (..., 3) rad/s."""
-    dq = (R.quat_mul(R.quat_conj(q_from), q_to) if local
-          else R.quat_mul(q_to, R.quat_conj(q_from)))
-    return np.asarray(R.quat_to_axis_angle(dq)) * FPS
+@functools.lru_cache(maxsize=8)
+def _kinematics_kernel(scale: float):
+    """jit: (rot (T, 22, 4), root (T, 3)) -> normalised rot, FK joints (T, 22, 3), global rots,
+    hinge angles (T, 63), world and root-local angular velocities (T, 22, 3) / (T, 3) of the
+    forward differences (row T-1 meaningless: it wraps around to row 0)."""
+    off = S.rest_offsets(scale)
+
+    @jax.jit
+    def kernel(rot, root):
+        rot = R.quat_normalize(rot)
+        pos, glob = S.forward_kinematics(rot, root, off)
+        hinge = H.hinge_targets(rot)
+        nxt = lambda x: jnp.roll(x, -1, axis=0)  # noqa: E731
+        ang_w = R.quat_to_axis_angle(R.quat_mul(nxt(glob), R.quat_conj(glob))) * FPS
+        ang_l = R.quat_to_axis_angle(R.quat_mul(R.quat_conj(rot[:, 0]), nxt(rot[:, 0]))) * FPS
+        return rot, pos, glob, hinge, ang_w, ang_l
+
+    return kernel
 
 
 def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray,
@@ -160,16 +174,12 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
         f = int(np.argmax(np.abs(norms - 1).max(-1)))
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: rotations are not unit "
                                 f"quaternions at frame {f}")
-    rot = np.asarray(R.quat_normalize(rot), np.float32)
-    pos, glob = S.forward_kinematics(rot, root, S.rest_offsets(scale))
-    pos, glob = np.asarray(pos, np.float32), np.asarray(glob, np.float32)
-    hinge = np.asarray(H.hinge_targets(rot), np.float64)           # (T, 63)
-    dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]))) * FPS      # wrapped differences
+    rot, pos, glob, hinge, ang_w, ang_l = call_bucketed(_kinematics_kernel(float(scale)),
+                                                        rot, root.astype(np.float32))
+    dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]).astype(np.float64))) * FPS  # wrapped
     hinge_vel = np.concatenate([dh, dh[-1:]], 0).astype(np.float32)
-    ang_w = _quat_fd(glob[:-1], glob[1:], local=False)
-    ang_w = np.concatenate([ang_w, ang_w[-1:]], 0)
-    ang_l = _quat_fd(rot[:-1, 0], rot[1:, 0], local=True)
-    ang_l = np.concatenate([ang_l, ang_l[-1:]], 0)
+    ang_w = np.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
+    ang_l = np.concatenate([ang_l[:-1], ang_l[-2:-1]], 0)
     return dict(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),
                 joint_angvel=ang_w.astype(np.float32), root_vel=_fd(pos[:, 0]),
                 root_angvel_local=ang_l.astype(np.float32), hinge_vel=hinge_vel,

@@ -16,9 +16,9 @@ reference frame the humanoid is on.
 ``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
 reference frame's* hinge targets: ``ctrl = humanoid.hinge_targets(ref[t+1]) +
 config.action_scale * action`` (radians; the actuators clip ctrl to the joint ranges); 4 MJX
-substeps (``lax.fori_loop``), then the kinematics of the final qpos (``mjx.kinematics``,
-``com_pos``, ``com_vel``), and ``t <- t+1``. Reward and termination compare the humanoid with
-``ref[t]``; the observation's goal is ``ref[t+1]``.
+substeps (``lax.fori_loop``), and ``t <- t+1``. The env reads the humanoid through
+:func:`kinematics_of` (positions/rotations current, velocities from the last substep).
+Reward and termination compare the humanoid with ``ref[t]``; the observation's goal is ``ref[t+1]``.
 
 Observation (``OBS_SIZE`` = 989 floats), everything in the reactor's heading frame (origin
 at the simulated pelvis, rotated by minus the yaw of the pelvis' x axis; z stays up), so a
@@ -139,6 +139,11 @@ class EnvConfig:
     root_radius: float = 0.4            # m
     actor_aware: bool = True            # False: reward = r_phc only
     contact_distance: float = 0.1       # m, actor-contact proxy metric
+    # reset: run MJX kinematics on the initial qpos (pipeline_state fully valid, obs from the
+    # simulated bodies). False: skip it (a cheaper reset graph, ~12 s less XLA compile on CPU);
+    # the reset obs is then computed from the reference frame the humanoid is placed on, and
+    # the pipeline_state's derived fields (xpos, ...) are filled from the first step on.
+    reset_kinematics: bool = True
     # physics
     solver_iterations: int = H.SOLVER_ITERATIONS
     ls_iterations: int = H.SOLVER_LS_ITERATIONS
@@ -155,15 +160,23 @@ class Kinematics:
     ang_vel: jax.Array   # (22, 3) rad/s
 
 
-def kinematics_of(data) -> Kinematics:
-    """Joint positions, rotations and velocities from an mjx.Data whose xpos/xquat/cvel/
-    subtree_com are current. cvel rows are [angular; linear at subtree_com of the root body]."""
+def kinematics_of(data, scale: float = 1.0) -> Kinematics:
+    """The humanoid's joints from an mjx.Data (unbatched).
+
+    Positions and global rotations: skeleton.forward_kinematics of ``data.qpos`` with the
+    model's rest offsets -- equal to MuJoCo's kinematics of that qpos (tests/test_humanoid.py)
+    and far cheaper to compile than ``mjx.kinematics``, so they are current after a step.
+    Velocities: from ``data.cvel`` (rows [angular; linear at the subtree com of the root body]),
+    i.e. from the last forward pass MJX ran (after ``mjx.step``: the last substep's start, 1/120 s
+    old; after a reset with ``reset_kinematics``: current).
+    """
+    lq, root = H.pose_from_qpos(data.qpos)
+    jp, glob = S.forward_kinematics(lq, root, S.rest_offsets(scale))
     b = jnp.asarray(H.BODY_OF_JOINT)
-    jp = data.xpos[b]
     cv = data.cvel[b]
     ang = cv[:, :3]
-    lin = cv[:, 3:] + jnp.cross(ang, jp - data.subtree_com[H.BODY_OF_JOINT[0]])
-    return Kinematics(jp, data.xquat[b], lin, ang)
+    lin = cv[:, 3:] + jnp.cross(ang, data.xpos[b] - data.subtree_com[H.BODY_OF_JOINT[0]])
+    return Kinematics(jp, R.quat_normalize(glob), lin, ang)
 
 
 def heading_quat_inv(root_quat):
@@ -336,12 +349,6 @@ class TrackingEnv(brax_base.Env):
         noise = self.cfg.actor_noise_std * jax.random.normal(key, (NJ, 3))
         return fr.actor + noise, self._pred_actor(info, fr, t)
 
-    def pipeline_init(self, qpos, qvel):
-        """mjx.Data at (qpos (70,), qvel (69,)) with current kinematics and zero ctrl."""
-        d = mjx.make_data(self.mx)
-        d = d.replace(qpos=qpos, qvel=qvel, ctrl=jnp.zeros(self.mj_model.nu))
-        return self._refresh(d)
-
     def reset_to(self, rng, clip, start) -> brax_base.State:
         """Reset onto (clip, start) of the library. rng: key; clip, start: () int."""
         lib, cfg = self.lib, self.cfg
@@ -349,14 +356,19 @@ class TrackingEnv(brax_base.Env):
         fr = ML.frame(lib, clip, start)
         qpos = H.qpos_from_pose(fr.local_quats, fr.joints[0])
         qvel = jnp.concatenate([fr.root_vel, fr.root_angvel_local, fr.hinge_vel])
-        data = self.pipeline_init(qpos, qvel)
-        data = data.replace(ctrl=H.hinge_targets(fr.local_quats))
+        data = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel,
+                                              ctrl=H.hinge_targets(fr.local_quats))
+        if cfg.reset_kinematics:
+            data = self._refresh(data)
+            sim = kinematics_of(data, cfg.scale)
+        else:  # no forward pass yet: velocities of the reference the humanoid is placed on
+            sim = kinematics_of(data, cfg.scale)
+            sim = Kinematics(sim.joints, sim.quats, fr.joint_vel, fr.joint_angvel)
         pclip, pt0 = ML.sample(lib, k_clip)
         info = dict(clip=jnp.asarray(clip, jnp.int32), start=jnp.asarray(start, jnp.int32),
                     t=jnp.asarray(start, jnp.int32),
                     mismatch=jax.random.uniform(k_mis) < cfg.mismatch_prob,
                     pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next)
-        sim = kinematics_of(data)
         obs = self._obs(info, sim, k_noise)
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
@@ -386,8 +398,7 @@ class TrackingEnv(brax_base.Env):
         data = state.pipeline_state.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
         power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
-        data = self._refresh(data)
-        sim = kinematics_of(data)
+        sim = kinematics_of(data, cfg.scale)
         k_rew, k_obs, k_next = jax.random.split(info["rng"], 3)
         info = {**info, "t": t, "rng": k_next}
         real, pred = self._actor_obs(info, ref, t, k_rew)

@@ -312,6 +312,9 @@ def test_zero_action_standing_stays_alive_30_steps(env, lib):
         rewards.append(float(s.reward))
         errs.append(float(s.metrics["tracking_error_mm"]))
     assert int(s.info["t"]) == 30
+    # the env's joints (FK of the final qpos) vs MJX's xpos of the last substep (1/120 s older)
+    kin = T.kinematics_of(s.pipeline_state)
+    assert np.abs(np.asarray(kin.joints) - np.asarray(H.joint_positions(s.pipeline_state))).max() < 0.01
     assert max(errs) < 60.0, errs                    # mm
     assert min(rewards) > 0.6 and float(s.metrics["success"]) == 1.0
     assert float(s.metrics["actor_contacts"]) == 0.0 and float(s.metrics["w"]) < 0.01
@@ -334,7 +337,7 @@ def test_brax_ppo_runs_on_the_tracking_env():
         from tests.test_tracking import _standing_pair, _walking_motion
         lib = ML.concatenate([ML.from_interactions([_standing_pair()]),
                               ML.from_motions([_walking_motion()])])
-        env = T.TrackingEnv(lib, T.EnvConfig(episode_length=20))
+        env = T.TrackingEnv(lib, T.EnvConfig(episode_length=20, reset_kinematics=False))
         got = []
         t0 = time.time()
         net = functools.partial(ppo_networks.make_ppo_networks,
@@ -342,7 +345,7 @@ def test_brax_ppo_runs_on_the_tracking_env():
         make_policy, params, metrics = ppo.train(
             environment=env, num_timesteps=320, num_evals=1, episode_length=20, num_envs=8,
             batch_size=8, num_minibatches=1, unroll_length=10, num_updates_per_batch=1,
-            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0,
+            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0, use_pmap_on_reset=False,
             network_factory=net, progress_fn=lambda s, m: got.append((s, dict(m))))
         steps = got[-1][0]
         assert steps >= 320, got
