@@ -369,7 +369,8 @@ class TrackingEnv(brax_base.Env):
                     t=jnp.asarray(start, jnp.int32),
                     mismatch=jax.random.uniform(k_mis) < cfg.mismatch_prob,
                     pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next)
-        obs = self._obs(info, sim, k_noise)
+        real, pred = self._actor_obs(info, fr, info["t"], k_noise)
+        obs = self._obs(info, sim, real, pred, fr.present)
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
                        success=jnp.ones(()),
@@ -378,12 +379,10 @@ class TrackingEnv(brax_base.Env):
         return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
                                metrics=metrics, info=info)
 
-    def _obs(self, info, sim, key):
-        t_goal = info["t"] + 1
-        goal = ML.frame(self.lib, info["clip"], t_goal)
-        now = ML.frame(self.lib, info["clip"], info["t"])
-        real, pred = self._actor_obs(info, now, info["t"], key)
-        return observation(sim, goal, real, pred, now.present)
+    def _obs(self, info, sim, real, pred, present):
+        """Observation with goal ref[t+1]; real, pred: (22, 3) observed actors at frame t."""
+        goal = ML.frame(self.lib, info["clip"], info["t"] + 1)
+        return observation(sim, goal, real, pred, present)
 
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
@@ -399,9 +398,9 @@ class TrackingEnv(brax_base.Env):
         data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
         power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
         sim = kinematics_of(data, cfg.scale)
-        k_rew, k_obs, k_next = jax.random.split(info["rng"], 3)
+        k_noise, k_next = jax.random.split(info["rng"])
         info = {**info, "t": t, "rng": k_next}
-        real, pred = self._actor_obs(info, ref, t, k_rew)
+        real, pred = self._actor_obs(info, ref, t, k_noise)   # one noisy capture per frame
         reward, parts = reward_terms(sim, ref, real, pred, ref.actor[0], ref.present, power, cfg)
 
         mean_d = jnp.mean(jnp.linalg.norm(sim.joints - ref.joints, axis=-1))
@@ -412,7 +411,7 @@ class TrackingEnv(brax_base.Env):
         success = info["success"] * (mean_d <= cfg.eval_threshold) * finite
         info = {**info, "success": success.astype(jnp.float32)}
 
-        obs = self._obs(info, sim, k_obs)
+        obs = self._obs(info, sim, real, pred, ref.present)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         reward = jnp.where(finite, reward, 0.0)
         metrics = dict(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),

@@ -53,7 +53,9 @@ def lib():
                            ML.from_motions([_walking_motion()])])
 
 
-CFG = T.EnvConfig(actor_noise_std=0.0, mismatch_prob=0.0)
+# reset_kinematics=False: no mjx.kinematics in the reset graph (~10 s less compile); placement
+# and velocities are checked with CPU MuJoCo below.
+CFG = T.EnvConfig(actor_noise_std=0.0, mismatch_prob=0.0, reset_kinematics=False)
 
 
 @pytest.fixture(scope="module")
@@ -222,6 +224,25 @@ def test_reward_blend_and_default_pose(lib):
     assert float(T.actor_contacts(fr.joints, fr.joints, 0.1)) == 22.0
 
 
+def test_mismatched_and_noisy_actor(lib):
+    """The predicted actor under a mismatch: another clip's pose, moved in the ground plane to
+    the real actor's root; actor noise has the configured std."""
+    e = T.TrackingEnv.__new__(T.TrackingEnv)       # helpers only: no MJX model needed
+    e.lib, e.cfg = lib, T.EnvConfig(actor_noise_std=0.05)
+    fr = ML.frame(lib, 0, 10)
+    info = dict(mismatch=jnp.bool_(True), pred_clip=jnp.int32(1), pred_t0=jnp.int32(50),
+                start=jnp.int32(4))
+    pred = np.asarray(e._pred_actor(info, fr, jnp.int32(10)))
+    other = np.asarray(lib.pred_actor[ML.frame_index(lib, 1, 56)])
+    np.testing.assert_allclose(pred[0, :2], np.asarray(fr.actor[0, :2]), atol=1e-5)
+    np.testing.assert_allclose(pred - pred[0], other - other[0], atol=1e-5)
+    same = np.asarray(e._pred_actor({**info, "mismatch": jnp.bool_(False)}, fr, jnp.int32(10)))
+    np.testing.assert_array_equal(same, np.asarray(fr.pred_actor))
+    real, _ = e._actor_obs(info, fr, jnp.int32(10), jax.random.PRNGKey(0))
+    noise = np.asarray(real - fr.actor)
+    assert 0.03 < noise.std() < 0.07 and abs(noise.mean()) < 0.02
+
+
 def test_termination_rules():
     ref = jnp.zeros((22, 3))
     one = ref.at[20, 0].set(0.3)            # one joint 0.3 m off
@@ -237,11 +258,17 @@ def test_reset_on_reference_and_observation(env, lib):
     e, reset_to, step = env
     assert e.observation_size == T.OBS_SIZE == 989 and e.action_size == 63 and e.backend == "mjx"
     assert T.OBS_SLICES["actor_present"].stop == T.OBS_SIZE
+    import mujoco
+    m = H.build_model()
+    d = mujoco.MjData(m)
     for clip, start in ((1, 40), (0, 0), (2, 10)):
         s = reset_to(jax.random.PRNGKey(clip), jnp.int32(clip), jnp.int32(start))
-        jp = np.asarray(H.joint_positions(s.pipeline_state))
         ref = np.asarray(ML.frame(lib, clip, start).joints)
+        d.qpos[:] = np.asarray(s.pipeline_state.qpos)
+        mujoco.mj_kinematics(m, d)
+        jp = H.joint_positions(d)                   # MuJoCo's own kinematics of the reset qpos
         assert np.abs(jp - ref).max() < 0.02, (clip, np.abs(jp - ref).max())
+        assert np.abs(np.asarray(T.kinematics_of(s.pipeline_state).joints) - ref).max() < 1e-3
         assert s.obs.shape == (T.OBS_SIZE,) and np.all(np.isfinite(np.asarray(s.obs)))
         o = np.asarray(s.obs)
         assert o[T.OBS_SLICES["actor_present"]][0] == (1.0 if clip < 2 else 0.0)
@@ -249,15 +276,22 @@ def test_reset_on_reference_and_observation(env, lib):
         act = o[T.OBS_SLICES["actor_real"]].reshape(22, 3)
         assert np.linalg.norm(act, axis=-1).max() <= T.ACTOR_OBS_RANGE + 1e-4
         assert o[0] == pytest.approx(ref[0, 2], abs=0.02)
-    # qvel from finite differences: the walking clip's root moves at 1 m/s (world +X,
-    # rotated by the clip's yaw into... the free joint's linear qvel is world frame)
+        # goal at reset: ref[start + 1] - sim joints is small (one frame of motion)
+        assert np.abs(o[T.OBS_SLICES["goal_pos_diff"]]).max() < 0.1
+    # qvel from finite differences: the walking clip's root moves at 1 m/s along world +X
+    # (free-joint linear qvel is in the world frame) and yaws at 0.3 rad/s (local frame)
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(2), jnp.int32(10))
     np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[:3]), [1.0, 0.0, 0.0], atol=1e-3)
     np.testing.assert_allclose(np.asarray(s.pipeline_state.qvel[3:6]), [0, 0, 0.3], atol=1e-3)
-    # body velocities read from cvel agree with the reference velocities at reset
-    kin = T.kinematics_of(s.pipeline_state)
+    # body velocities from cvel (kinematics_of's formula, on CPU MuJoCo's forward pass of the
+    # reset state) agree with the reference's finite-difference velocities
+    d.qpos[:], d.qvel[:] = np.asarray(s.pipeline_state.qpos), np.asarray(s.pipeline_state.qvel)
+    mujoco.mj_forward(m, d)
+    kin = T.kinematics_of(d)
     np.testing.assert_allclose(np.asarray(kin.lin_vel), np.asarray(ML.frame(lib, 2, 10).joint_vel),
                                atol=0.02)
+    np.testing.assert_allclose(np.asarray(kin.ang_vel),
+                               np.asarray(ML.frame(lib, 2, 10).joint_angvel), atol=0.02)
 
 
 def _rotate_scene(sim, fr, real, pred, yaw):
