@@ -17,10 +17,10 @@ A :class:`MotionLib` holds F frames of C clips, concatenated (clip c is rows
   predicted actor (defaults to the real actor); ``present (C,)`` is False for single-person
   clips, whose actor is a standing pose ``ABSENT_DISTANCE`` (100 m) away along +X.
 
-Retargeting: a clip whose reactor has body scale ``s_clip`` is played on a model of scale
-``s_model`` by scaling the whole scene (reactor root trajectory and the actor) by
-``s_model / s_clip`` about the world origin; the floor (z = 0, the toe joints of a planted foot)
-stays the floor.
+Retargeting: a clip is played on a model of scale ``s_model`` by scaling the whole scene (the
+reactor's root trajectory and the actor) about the world origin by :func:`scene_scale`, the
+model's leg length (hip-knee-ankle) over the reactor's measured one; the floor (z = 0, the toe
+joints of a planted foot) stays the floor. The reference then uses the model's own bones.
 
 Builders: :func:`from_interactions` (synthetic set and planner outputs -- the same
 ``Interaction`` container, planner outputs optionally with the planner's predicted actor),
@@ -49,6 +49,7 @@ from envs import humanoid as H
 FPS = 30.0
 ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
 MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track
+_TOES = (10, 11)          # the "foot" (toe) joints: on z = 0 when planted
 
 
 @struct.dataclass
@@ -176,6 +177,10 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
                                 f"quaternions at frame {f}")
     rot, pos, glob, hinge, ang_w, ang_l = call_bucketed(_kinematics_kernel(float(scale)),
                                                         rot, root.astype(np.float32))
+    # floor: the model's feet differ from the capture's; put the lowest toe joint on z = 0 in
+    # the clip's 10th-percentile frame (exactly 0 shift for clips made on the model's skeleton)
+    pos = pos.copy()
+    pos[..., 2] -= np.percentile(pos[:, list(_TOES), 2].min(-1), 10)
     dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]).astype(np.float64))) * FPS  # wrapped
     hinge_vel = np.concatenate([dh, dh[-1:]], 0).astype(np.float32)
     ang_w = np.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
@@ -198,6 +203,25 @@ def _assemble(per_clip: list[dict], present: list[bool], names: list[str],
                      clip_of_frame=jnp.asarray(np.repeat(np.arange(len(lengths)), lengths)
                                                .astype(np.int32)),
                      scale=float(scale), names=tuple(names))
+
+
+def _leg_length(joints: np.ndarray) -> float:
+    """Median hip-knee-ankle length (m), mean of both legs. joints: (T, 22, 3) or (22, 3)."""
+    j = np.asarray(joints, np.float64).reshape(-1, S.NUM_JOINTS, 3)
+    seg = lambda a, b: np.median(np.linalg.norm(j[:, a] - j[:, b], axis=-1))  # noqa: E731
+    return 0.5 * (seg(1, 4) + seg(4, 7) + seg(2, 5) + seg(5, 8))
+
+
+def scene_scale(m: Motion, scale: float) -> float:
+    """Factor applied to a clip's root trajectory (and its actor) to play it on a model of body
+    scale ``scale``: the model's leg length over the clip's measured one, so the pelvis height
+    fits the model's legs (Motion.scale is not relied on: loaders leave it at 1)."""
+    model = _leg_length(H.rest_joint_positions(scale))
+    clip = _leg_length(m.joints)
+    if not np.isfinite(clip) or clip < 1e-3:
+        raise MotionFormatError(f"envs/motion_lib.py: clip {m.name!r}: degenerate legs "
+                                f"(length {clip})")
+    return float(model / clip)
 
 
 def _rotations_of(m: Motion, name: str) -> np.ndarray:
@@ -230,7 +254,7 @@ def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
     for i, it in enumerate(items):
         name = it.name or f"interaction {i}"
         _check_fps(it.reactor, name)
-        k = scale / it.reactor.scale
+        k = scene_scale(it.reactor, scale)
         rot = _rotations_of(it.reactor, name)
         actor = it.actor.joints * k
         pred = actor if predicted_actors is None else np.asarray(predicted_actors[i], np.float32) * k
@@ -249,7 +273,7 @@ def from_motions(motions: Sequence[Motion], scale: float = 1.0) -> MotionLib:
     for i, m in enumerate(motions):
         name = m.name or f"motion {i}"
         _check_fps(m, name)
-        k = scale / m.scale
+        k = scene_scale(m, scale)
         rot = _rotations_of(m, name)
         actor = _absent_actor(m.num_frames, scale)
         per.append(_clip_arrays(name, rot, m.joints[:, 0] * k, actor, actor, scale))

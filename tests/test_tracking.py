@@ -141,6 +141,32 @@ def test_motion_lib_bad_input_and_planner_actor():
     np.testing.assert_allclose(np.asarray(ls.actor[0, 0, 0]), 1.0 / 0.9, atol=1e-5)
 
 
+CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu"
+
+
+def test_motion_lib_from_a_real_cmu_capture():
+    path = CMU / "iclone" / "002_01.bvh"
+    if not path.exists():
+        pytest.skip(f"CMU captures not found at {CMU}")
+    from humanx_jax.data.bvh import load_bvh
+    m = load_bvh(path)
+    lb = ML.from_motions([m])
+    assert lb.num_frames == m.num_frames and not bool(lb.present[0])
+    j = np.asarray(lb.joints)
+    assert np.all(np.isfinite(j)) and np.all(np.isfinite(np.asarray(lb.joint_vel)))
+    # retargeted onto the model's legs: pelvis at about the model's standing height, the feet
+    # on the floor (lowest toe joint ~0 in most frames), a walking pace
+    assert abs(np.median(j[:, 0, 2]) - H.standing_root_height()) < 0.1
+    lowest = j[:, [10, 11], 2].min(-1)
+    assert abs(np.percentile(lowest, 10)) < 1e-4 and np.median(lowest) < 0.05
+    speed = np.linalg.norm(np.asarray(lb.root_vel)[:, :2], axis=-1).mean()
+    assert 0.5 < speed < 2.5, speed
+    # the reference's pose follows the capture's (IK rotations): heading agrees
+    yaw_ref = np.asarray(S.heading_yaw(j))
+    yaw_cap = np.asarray(S.heading_yaw(m.joints))
+    assert np.abs(np.angle(np.exp(1j * (yaw_ref - yaw_cap)))).max() < 0.2
+
+
 # --------------------------------------------------------------------------------------------
 # reward pieces (pure functions, hand-computed)
 def _frame_of(lib, c, t):
