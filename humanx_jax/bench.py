@@ -143,4 +143,5 @@ def _cpu_count() -> int:
         return os.cpu_count() or 1
 
 
-# Other benchmarks (bench_planner, ...) go below.
+# The planner and live-loop benchmarks live beside their code: humanx_jax/planner/bench.py and
+# humanx_jax/bench_serve.py.

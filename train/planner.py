@@ -112,7 +112,12 @@ def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
 
 
 def compute_stats(planner: Planner, sampler, batches: int = 8):
-    """Statistics over ground-truth windows of h+k frames from a WindowSampler's first batches."""
+    """Statistics over ground-truth windows of h+k frames from a WindowSampler's first batches.
+
+    Unlike ``data.windows.stats_from_sampler`` (which featurises the dataset's own rotations),
+    rotations are derived from positions here, as the training step and the online planner
+    derive them, so the statistics match the features the model actually sees.
+    """
     win = planner.h + planner.k
     feat = jax.jit(lambda r, a: planner.featurise(r, a)[0])
     zs = []

@@ -81,12 +81,7 @@ def _convert(d6, joints):
 
 
 def _read_array(path: Path) -> np.ndarray:
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such InterHuman motion file")
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - re-raised with the file name
-        raise MotionFormatError(f"{path}: not a readable .npy file ({e})") from e
+    arr = loaders.read_numpy(path, "InterHuman motion file")
     if arr.ndim != 2 or arr.shape[1] != INTERHUMAN_DIM or arr.shape[0] < 1:
         raise MotionFormatError(
             f"{path}: an InterHuman person file must be (T, {INTERHUMAN_DIM}) with T >= 1, "

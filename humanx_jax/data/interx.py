@@ -309,12 +309,7 @@ def read_interx_skeleton_person(path, fps: float | None = None, layout: str = "o
     path = Path(path)
     if layout not in ("optitrack", "smpl"):
         raise ValueError(f"layout must be 'optitrack' or 'smpl', got {layout!r}")
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such Inter-X skeleton file")
-    try:
-        arr = np.load(path, allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - re-raised with the file name
-        raise MotionFormatError(f"{path}: not a readable .npy file ({e})") from e
+    arr = loaders.read_numpy(path, "Inter-X skeleton file")
     if arr.ndim != 3 or arr.shape[1:] != (SKELETON_JOINTS, 3) or arr.shape[0] < 1:
         raise MotionFormatError(
             f"{path}: an Inter-X skeleton file must be (T, {SKELETON_JOINTS}, 3) with T >= 1, "
@@ -461,12 +456,7 @@ def read_smplx_params(path, max_gap: int = 5) -> dict[str, np.ndarray | str]:
     shapes, or long gaps, naming the file).
     """
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"{path}: no such Inter-X SMPL-X parameter file")
-    try:
-        data = np.load(path, allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - re-raised with the file name
-        raise MotionFormatError(f"{path}: not a readable .npz file ({e})") from e
+    data = loaders.read_numpy(path, "Inter-X SMPL-X parameter file")
     with data:
         missing = [k for k in ("root_orient", "pose_body", "trans") if k not in data.files]
         if missing:

@@ -105,6 +105,18 @@ def finite_rows(x, name: str, what: str = "values", max_gap: int = 5) -> np.ndar
     return flat.reshape(a.shape).astype(np.float32)
 
 
+def read_numpy(path, what: str):
+    """``np.load`` of a dataset file with the project's errors: FileNotFoundError when absent
+    (naming ``what``, e.g. "InterHuman motion file"), MotionFormatError when unreadable."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such {what}")
+    try:
+        return np.load(path, allow_pickle=False)
+    except Exception as e:  # noqa: BLE001 - re-raised with the file name
+        raise MotionFormatError(f"{path}: not a readable {path.suffix} file ({e})") from e
+
+
 def bucket_length(num_frames: int, smallest: int = 64) -> int:
     """The padded length used for jitted per-clip conversions: the next power of two.
 
