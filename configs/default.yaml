@@ -1,6 +1,6 @@
 # Small, fast planner for the built-in data and live CPU use. 4 layers x 256 hidden, MLP ratio 2:
-# 4.3M parameters, 57 ms per guided 8-step window at batch 1 on the 2-core CPU (the paper size
-# takes 328 ms there); see benchmarks/NOTES.md.
+# 4.3M parameters, 48.9 ms per guided 8-step window at batch 1 on the 2-core CPU
+# (`humanx bench planner --config default --batch 1`); see benchmarks/NOTES.md for the sizes compared.
 denoiser:
   layers: 4
   hidden: 256
