@@ -77,12 +77,49 @@ class PlannerTrainConfig:
     ckpt_every: int = 1000
     seed: int = 0
     out_dir: str = "runs/planner"
+    devices: int = 0             # data-parallel over this many local devices (0: all of them)
 
 
 @dataclasses.dataclass(frozen=True)
 class TextConfig:
     encoder: str = "minilm"      # minilm (offline default) | a local HF folder | a hub name
     max_length: int = 64
+
+
+CMU_HOLDOUT = ("002_02", "002_08", "005_04", "006_03", "006_07", "006_09", "006_11", "006_15")
+
+
+@dataclasses.dataclass(frozen=True)
+class TrackerConfig:
+    """The physics tracker: its networks, its reference data and Brax PPO's settings."""
+
+    policy_hidden: tuple[int, ...] = (512, 256, 128)
+    value_hidden: tuple[int, ...] = (512, 256, 128)
+    env: dict = dataclasses.field(default_factory=dict)  # envs.tracking.EnvConfig overrides
+    # reference motions: the built-in set's reactors (+ actors) and real CMU captures
+    synthetic_clips: int = 600
+    cmu_dir: str = "../shared/data/cmu/iclone"   # "" or missing folder: synthetic only
+    cmu_holdout: tuple[str, ...] = CMU_HOLDOUT   # one trial of each kind, held out for eval
+    # Brax PPO
+    num_envs: int = 2048
+    unroll_length: int = 20
+    batch_size: int = 512
+    num_minibatches: int = 8
+    num_updates_per_batch: int = 4
+    learning_rate: float = 3e-4
+    entropy_cost: float = 1e-3
+    discounting: float = 0.97
+    gae_lambda: float = 0.95
+    clipping_epsilon: float = 0.2
+    reward_scaling: float = 1.0
+    max_grad_norm: float = 1.0
+    normalize_observations: bool = True
+    total_steps: int = 50_000_000     # env steps over the whole run (all chunks)
+    epoch_steps: int = 2_000_000      # env steps between checkpoints / log lines (rounded)
+    eval_envs: int = 256
+    devices: int = 0                  # local devices for PPO (0: all of them)
+    seed: int = 0
+    out_dir: str = "runs/tracker"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,6 +132,7 @@ class Config:
     loss: LossConfig = LossConfig()
     planner_train: PlannerTrainConfig = PlannerTrainConfig()
     text: TextConfig = TextConfig()
+    tracker: TrackerConfig = TrackerConfig()
 
 
 def _build(cls, values: dict[str, Any], where: str):
