@@ -82,6 +82,26 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.bench_serve:bench_serve"))
 
+    p = bsub.add_parser("env", help="tracking env control steps/s (physics only, with policy)")
+    _config_args(p)
+    p.add_argument("--envs", type=int, nargs="*", default=[4096, 16384])
+    p.add_argument("--steps", type=int, default=100, help="control steps timed per setting")
+    p.add_argument("--json", default=None, help="also write the figures as JSON")
+    p.set_defaults(func=_lazy("train.bench_tracker:cmd_bench_env"))
+    p = bsub.add_parser("train", help="tracker PPO env steps/s end to end and compile time")
+    _config_args(p)
+    p.add_argument("--epochs", type=int, default=2, help="timed PPO epochs after the compile")
+    p.add_argument("--json", default=None)
+    p.set_defaults(func=_lazy("train.bench_tracker:cmd_bench_train"))
+    p = bsub.add_parser("step", help="one live interaction on this machine: time per frame "
+                        "(planner + tracker + physics) for several replan_every")
+    p.add_argument("--replan-every", dest="replan_every", type=int, nargs="*", default=[10, 20, 40])
+    p.add_argument("--frames", type=int, default=300)
+    p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
+    p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
+    p.add_argument("--json", default=None)
+    p.set_defaults(func=_lazy("humanx_jax.bench_step:cmd_bench_step"))
+
     # humanx train ...
     train = sub.add_parser("train", help="training")
     tsub = train.add_subparsers(dest="train_command", required=True)
@@ -102,6 +122,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=None)
     p.add_argument("--hidden", type=int, default=None)
     p.set_defaults(func=_lazy("eval.evaluator:cmd_train_evaluator"))
+    p = tsub.add_parser("tracker", help="Brax PPO training of the physics tracker (MJX humanoid)")
+    _config_args(p)
+    p.add_argument("--out", default=None, help="run folder (default: the config's tracker.out_dir)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop (with a checkpoint) after this wall time; for chunked runs")
+    p.add_argument("--init-from", dest="init_from", default=None,
+                   help="start from another tracker's parameters (e.g. fine-tune actor-aware)")
+    p.set_defaults(func=_lazy("train.tracker:cmd_train_tracker"))
 
     # humanx eval
     p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")
@@ -130,6 +159,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=None, help="source frame rate override")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=None, help="only the first N frames (30 fps)")
+    p.add_argument("--physics", dest="physics", action="store_true", default=None,
+                   help="reactor from the MJX simulation (default: on when a tracker is present)")
+    p.add_argument("--no-physics", dest="physics", action="store_false")
+    p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
     # humanx serve
