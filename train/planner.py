@@ -16,10 +16,19 @@ canonical frame, so a drifted rollout history never puts a jump into the target 
 One jit-compiled function runs a whole group (``lax.scan`` over the N windows, an AdamW update
 per window as in Algorithm 2). Checkpoints (Orbax; params, EMA, optimiser state, step, RNG,
 data statistics, config) are written every ``ckpt_every`` iterations and on interruption.
+
+Data parallelism (``planner_train.devices``, 0 = all local devices): one 1-D ``Mesh`` over the
+first ``devices`` local devices with axis ``"data"``; the batch is sharded along it, the
+parameters, optimiser state and EMA are replicated, and the one jit-compiled group step gets
+these shardings explicitly (XLA inserts the gradient all-reduce). One device is the same code with
+a one-device mesh. Checkpoints are gathered to the host before saving, so a run saved on 4
+devices resumes on 1 and vice versa. Each run writes ``throughput.json`` (iterations/s after
+compilation, compile time, devices, global batch) into its folder.
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import signal
@@ -31,6 +40,8 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 from flax import serialization
+from jax.sharding import Mesh, NamedSharding
+from jax.sharding import PartitionSpec as P
 from tqdm.auto import tqdm
 
 from humanx_jax import checkpoint as ckpt
@@ -138,6 +149,84 @@ def make_sampler(clips, text_index, text_table, h, k, n_windows, batch, seed):
                                      text_dim=text_table.shape[1])
 
 
+# ----------------------------------------------------------------------------- devices
+
+DATA_AXIS = "data"
+
+
+def make_mesh(devices: int = 0) -> Mesh:
+    """1-D mesh (axis ``"data"``) over the first ``devices`` local devices; 0 means all of them."""
+    local = jax.local_devices()
+    n = len(local) if devices == 0 else int(devices)
+    if n < 0:
+        raise ValueError(f"planner_train.devices must be >= 0 (0: all local devices), got {n}")
+    if n > len(local):
+        raise ValueError(f"planner_train.devices={n} but this host has only {len(local)} local "
+                         f"{local[0].platform} device(s)")
+    return Mesh(np.array(local[:n]), (DATA_AXIS,))
+
+
+def mesh_shardings(mesh: Mesh):
+    """(batch sharding: leading axis split over ``"data"``, replicated sharding) of ``mesh``."""
+    return NamedSharding(mesh, P(DATA_AXIS)), NamedSharding(mesh, P())
+
+
+def check_batch_divisible(batch: int, mesh: Mesh, what: str = "planner_train.batch"):
+    n = mesh.devices.size
+    if batch % n:
+        raise ValueError(f"{what}={batch} is not divisible by the {n} devices of the data-parallel "
+                         f"mesh: use a multiple of {n} or set planner_train.devices")
+
+
+def shard_batch(arrays, mesh: Mesh):
+    """Place a tuple of host arrays, each (B, ...), on ``mesh`` split along B (B % devices == 0)."""
+    batch_sharding, _ = mesh_shardings(mesh)
+    return tuple(jax.device_put(x, batch_sharding) for x in arrays)
+
+
+def sharding_report(tree) -> dict:
+    """{"spec", "devices", "shard_shape"} of the first leaf of ``tree`` (for logs and tests)."""
+    leaf = jax.tree_util.tree_leaves(tree)[0]
+    sh = leaf.sharding
+    return {"spec": str(getattr(sh, "spec", None)), "devices": len(sh.device_set),
+            "shape": list(leaf.shape), "shard_shape": list(sh.shard_shape(leaf.shape))}
+
+
+class ThroughputMeter:
+    """Training iterations/s after compilation, excluding validation and checkpoint writes.
+
+    ``first(variant)``/``compiled(...)`` time the first call of each jit variant (compile + one
+    group); ``pause``/``resume`` bracket work that is not training. Time is only read after
+    blocking on the train state, so asynchronous dispatch does not hide device work.
+    """
+
+    def __init__(self):
+        self.compile_s = {}
+        self.steady_s = 0.0
+        self.steady_it = 0
+        self._t0 = None
+        self._it0 = 0
+
+    def resume(self, it):
+        self._t0, self._it0 = time.perf_counter(), it
+
+    def pause(self, state, it):
+        if self._t0 is not None:
+            jax.block_until_ready(state)
+            self.steady_s += time.perf_counter() - self._t0
+            self.steady_it += it - self._it0
+            self._t0 = None
+
+    def summary(self, **extra) -> dict:
+        rate = self.steady_it / self.steady_s if self.steady_s > 0 else float("nan")
+        out = {"iterations_per_s": rate, "steady_iterations": self.steady_it,
+               "steady_seconds": self.steady_s, "compile_s": dict(self.compile_s)}
+        out.update(extra)
+        if "global_batch" in out:
+            out["samples_per_s"] = rate * out["global_batch"]
+        return out
+
+
 # ----------------------------------------------------------------------------- training step
 
 
@@ -157,8 +246,15 @@ def make_optimizer(cfg: Config):
                        optax.adamw(lr, weight_decay=tc.weight_decay))
 
 
-def make_group_step(planner: Planner, tx, cfg: Config):
-    """jit-compiled step over one span of N windows; ``rollout`` is static (phase 1 skips it)."""
+def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None):
+    """Step over one span of N windows, jit-compiled with explicit shardings on ``mesh``.
+
+    ``step(train_state, stats, reactor, actor, text, has_text, rng, rollout)``: train_state
+    and stats replicated, the batch arrays (B, ...) split along B over the mesh's ``"data"``
+    axis, rng (2,) replicated; ``rollout`` (bool) picks one of two compiled variants (phase 1
+    skips the rollout). Returns (new train_state, mean metrics), both replicated. ``mesh``
+    defaults to a one-device mesh.
+    """
     h, k = planner.h, planner.k
     n_win = cfg.planner_train.windows
     steps = cfg.diffusion.steps
@@ -236,11 +332,26 @@ def make_group_step(planner: Planner, tx, cfg: Config):
         new_state = {"params": params, "ema": ema, "opt_state": opt_state, "step": it}
         return new_state, jax.tree_util.tree_map(jnp.mean, outs)
 
-    return jax.jit(group, static_argnames="rollout")
+    mesh = make_mesh(1) if mesh is None else mesh
+    batch_s, rep_s = mesh_shardings(mesh)
+    in_shardings = (rep_s, rep_s, batch_s, batch_s, batch_s, batch_s, rep_s)
+    variants = {r: jax.jit(functools.partial(group, rollout=r), in_shardings=in_shardings,
+                           out_shardings=(rep_s, rep_s)) for r in (False, True)}
+
+    def step(train_state, stats, reactor, actor, text, has_text, rng, rollout: bool):
+        return variants[bool(rollout)](train_state, stats, reactor, actor, text, has_text, rng)
+
+    step.variants = variants
+    return step
 
 
-def make_eval_fn(planner: Planner, cfg: Config):
-    """Validation: losses with ground-truth history and the sampled window's joint error."""
+def make_eval_fn(planner: Planner, cfg: Config, mesh: Mesh | None = None, batch: int | None = None):
+    """Validation: losses with ground-truth history and the sampled window's joint error.
+
+    ``evaluate(params, stats, reactor, actor, text, has_text, rng)`` with reactor/actor
+    (B, >=h+k, 22, 3), text (B, E), has_text (B,). On ``mesh`` the batch is split over the
+    devices when ``batch`` is divisible by their number, else replicated.
+    """
     h, k = planner.h, planner.k
     rcfg = cfg.representation
 
@@ -261,7 +372,12 @@ def make_eval_fn(planner: Planner, cfg: Config):
         actor_err = jnp.mean(jnp.linalg.norm(a_pred[:, h:] - actor[:, h:h + k], axis=-1))
         return dict(terms, loss=loss, sample_mpjpe_mm=mpjpe * 1000, actor_pred_mm=actor_err * 1000)
 
-    return jax.jit(evaluate)
+    if mesh is None:
+        return jax.jit(evaluate)
+    batch_s, rep_s = mesh_shardings(mesh)
+    data_s = batch_s if batch is not None and batch % mesh.devices.size == 0 else rep_s
+    return jax.jit(evaluate, in_shardings=(rep_s, rep_s, data_s, data_s, data_s, data_s, rep_s),
+                   out_shardings=rep_s)
 
 
 # ----------------------------------------------------------------------------- checkpoints
@@ -327,6 +443,14 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     if not resume and ckpt.latest_step(ckpt_dir) is not None:
         raise FileExistsError(f"{ckpt_dir} already holds checkpoints: pass --resume to continue "
                               f"or choose another --out")
+    mesh = make_mesh(tc.devices)
+    check_batch_divisible(tc.batch, mesh)
+    n_dev = mesh.devices.size
+    batch_sharding, replicated = mesh_shardings(mesh)
+    dev0 = mesh.devices.flat[0]
+    print(f"planner: data-parallel over {n_dev} {dev0.platform} device(s) "
+          f"({dev0.device_kind}), global batch {tc.batch} = {tc.batch // n_dev} per device",
+          flush=True)
     train_clips, val_clips = load_clips(cfg, data_dir)
     cache = Path(cfg.data.cache_dir) / f"text_{Path(cfg.text.encoder).name}.npz"
     text_index, text_table = embed_texts(train_clips + val_clips, cfg.text.encoder,
@@ -336,8 +460,9 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                          f"denoiser.text_dim is {cfg.denoiser.text_dim}")
     span = h + n_win * k
     data = make_sampler(train_clips, text_index, text_table, h, k, n_win, tc.batch, tc.seed)
+    val_batch = min(64, max(tc.batch, 8))
     val_data = make_sampler(val_clips or train_clips, text_index, text_table, h, k, n_win,
-                            min(64, max(tc.batch, 8)), tc.seed + 1)
+                            val_batch, tc.seed + 1)
 
     tx = make_optimizer(cfg)
     rng = jax.random.PRNGKey(tc.seed)
@@ -362,8 +487,12 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     else:
         stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data).items()}
 
-    group_step = make_group_step(planner, tx, cfg)
-    evaluate = make_eval_fn(planner, cfg)
+    # Replicate the state on the mesh (a checkpoint restores to host arrays, whatever the
+    # number of devices it was written from).
+    train_state = jax.device_put(train_state, replicated)
+    stats = jax.device_put(stats, replicated)
+    group_step = make_group_step(planner, tx, cfg, mesh)
+    evaluate = make_eval_fn(planner, cfg, mesh, val_batch)
     metrics_path = out / "metrics.jsonl"
     out.mkdir(parents=True, exist_ok=True)
     meta = _meta(cfg, cfg.text.encoder, text_table.shape[1], {"span": span})
@@ -386,15 +515,26 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     last = {}
     bar = tqdm(total=total, initial=start_step, disable=not progress, desc="planner",
                unit="it", dynamic_ncols=True, mininterval=2.0)
+    meter = ThroughputMeter()
+    batch_arrays = None
     try:
         it = start_step
         while it < total and not stop["flag"]:
-            r, a, text, has_text = unpack(data.batch(it // n_win))
+            batch_arrays = shard_batch(unpack(data.batch(it // n_win)), mesh)
             rollout = (it + n_win) > tc.phase_steps[0]
             rng, sk = jax.random.split(rng)
-            train_state, m = group_step(train_state, stats, r, a, text, has_text, sk,
-                                        rollout=rollout)
-            prev, it = it, int(train_state["step"])
+            variant = "rollout" if rollout else "supervised"
+            if variant not in meter.compile_s:  # first call: compile + one group, timed apart
+                meter.pause(train_state, it)
+                t0 = time.perf_counter()
+                train_state, m = group_step(train_state, stats, *batch_arrays, sk, rollout=rollout)
+                jax.block_until_ready(train_state)
+                meter.compile_s[variant] = time.perf_counter() - t0
+                prev, it = it, it + n_win
+                meter.resume(it)
+            else:
+                train_state, m = group_step(train_state, stats, *batch_arrays, sk, rollout=rollout)
+                prev, it = it, it + n_win  # the step adds n_win; no device sync per group
             bar.update(it - prev)
             if it // tc.log_every != prev // tc.log_every or it >= total:
                 m = {k_: float(v) for k_, v in m.items()}
@@ -405,15 +545,21 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                 with open(metrics_path, "a") as f:
                     f.write(json.dumps({"step": it, "split": "train", "time": time.time() - t_start,
                                         **m}) + "\n")
-            if it // tc.val_every != prev // tc.val_every or it >= total:
+            do_val = it // tc.val_every != prev // tc.val_every or it >= total
+            do_ckpt = it // tc.ckpt_every != prev // tc.ckpt_every or it >= total
+            if do_val or do_ckpt:
+                meter.pause(train_state, it)
+            if do_val:
                 vr, va, vtext, vhas = unpack(val_data.batch(0))
                 vm = {k_: float(v) for k_, v in evaluate(train_state["ema"], stats, vr, va, vtext,
                                                           vhas, jax.random.PRNGKey(1)).items()}
                 last.update({f"val_{k_}": v for k_, v in vm.items()})
                 with open(metrics_path, "a") as f:
                     f.write(json.dumps({"step": it, "split": "val", **vm}) + "\n")
-            if it // tc.ckpt_every != prev // tc.ckpt_every or it >= total:
+            if do_ckpt:
                 save(it)
+            if do_val or do_ckpt:
+                meter.resume(it)
             if max_seconds is not None and time.time() - t_start > max_seconds:
                 print(f"\nstopping after {time.time() - t_start:.0f} s (--max-seconds)")
                 break
@@ -423,12 +569,22 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     finally:
         bar.close()
         signal.signal(signal.SIGTERM, old)
+        meter.pause(train_state, int(train_state["step"]))
         if int(train_state["step"]) != (ckpt.latest_step(ckpt_dir) or 0):
             save(int(train_state["step"]))
     plot_curves(metrics_path, out / "training_curves.png")
+    throughput = meter.summary(
+        devices=n_dev, platform=dev0.platform, device_kind=dev0.device_kind,
+        global_batch=tc.batch, per_device_batch=tc.batch // n_dev,
+        iterations=int(train_state["step"]) - start_step, start_step=start_step,
+        seconds=time.time() - t_start,
+        sharding={"batch": sharding_report(batch_arrays) if batch_arrays else None,
+                  "params": sharding_report(train_state["params"]),
+                  "opt_state": sharding_report(train_state["opt_state"])})
+    (out / "throughput.json").write_text(json.dumps(throughput, indent=1) + "\n")
     return {"step": int(train_state["step"]), "total": total, "metrics": last,
             "checkpoints": str(ckpt_dir), "seconds": time.time() - t_start,
-            "finished": int(train_state["step"]) >= total}
+            "finished": int(train_state["step"]) >= total, "throughput": throughput}
 
 
 def plot_curves(metrics_path, png_path):
