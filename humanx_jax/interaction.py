@@ -1,0 +1,565 @@
+"""The one jit-compiled interaction step: planner + tracker + MJX humanoid, as a pure function.
+
+    state, out = system.step(params, state, actor_frame, text_embedding)
+
+``system`` (:class:`InteractionSystem`) holds the static pieces -- the :class:`Planner`, the
+tracker's Brax networks, the MJX model, the tracking-env config, ``replan_every``, physics on or
+off -- and ``step`` closes over them, so ``jax.jit(system.step)`` compiles once and never
+retraces (``system.step_jit`` is that function; ``system.traces`` counts its traces).
+``params`` is the dict ``{"planner", "stats", "tracker"}`` of :meth:`InteractionSystem.params`.
+
+Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
+
+1. **Replan** (``lax.cond``) when ``n >= h`` and ``(n - h) % replan_every == 0``: the planner
+   (``Planner.sample_window``, batch 1) sees the last h frames of the real actor and of the
+   reactor (frames n-h .. n-1; in physics mode the *simulated* reactor) and plans frames
+   n .. n+k-1 of both people. The plan's reactor rotations (local; joint 0 global) become the
+   tracking reference (:func:`reference_from_plan`): forward kinematics with the humanoid's own
+   bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest toe put on
+   the floor as ``envs.motion_lib`` does for clips, velocities by forward finite differences
+   inside the plan -- so the reference is what the tracker was trained on.
+2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
+   frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
+   reactor stands ``WARMUP_DISTANCE`` in front of the first actor frame, facing it
+   (``planner.online.warmup_pose``, here in JAX) and the tracker holds that pose.
+3. **Physics** (``physics=True``; :meth:`TrackerPhysics.track`, shared with the live
+   ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
+   predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
+   frame n-1 (as in training, where the observation pairs the humanoid with the actor of its own
+   frame); deterministic policy action; ``ctrl = hinge_targets(ref[n]) + action_scale *
+   clip(action)``; ``SUBSTEPS`` MJX steps (``lax.fori_loop``). The simulated joints are the
+   reactor of frame n. ``physics=False``: the reactor is the kinematic plan frame (the same
+   code path without the tracker; for evaluation against the physics rows).
+4. **Failure** (physics): non-finite qpos/qvel, the pelvis more than ``fall_drop`` (0.4 m x
+   scale) below the reference's, or the mean joint distance to the reference above
+   ``fail_distance`` (0.5 m, PHC's evaluation rule) resets the humanoid to the standing pose at
+   the last good reactor's pelvis (ground position and heading), zero velocity; ``out["reset"]``
+   flags it and ``state.events`` counts it. The output is never NaN (a non-finite actor frame is
+   replaced by the previous one and flagged ``actor_bad``).
+5. Append the actor, the predicted actor and the reactor of frame n to the histories.
+
+Batched rollouts for sweeps: :meth:`InteractionSystem.rollout` runs B interactions of T frames
+(``lax.scan`` over frames of ``jax.vmap(step)`` over interactions). The frame counter and the
+plan start are the same for every interaction, so they stay unbatched inside the ``vmap`` and the
+replan ``lax.cond`` stays a real branch (a batched predicate would turn it into a select that
+runs the planner on every frame). Use it from eval/ like this::
+
+    from humanx_jax.interaction import load_system
+    system, params, embed = load_system(planner_dir, tracker_dir, replan_every=10)
+    out = system.rollout_jit(params, actor (B, T, 22, 3), text (B, E), has_text (B,), rng)
+    out["reactor"]  # (B, T, 22, 3) simulated reactor; out["plan"] the kinematic plan frames
+
+Shapes: h = ``planner.h`` (20), k = ``planner.k`` (40), E = the text embedding size.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import cached_property
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from mujoco import mjx
+
+from humanx_jax import rotations as R
+from humanx_jax import skeleton as S
+from humanx_jax.planner.model import Planner
+
+from envs import humanoid as H
+from envs import motion_lib as ML
+from envs import tracking as T
+
+NJ = S.NUM_JOINTS
+FPS = 30.0
+WARMUP_DISTANCE = 1.2       # m, as planner.online.WARMUP_DISTANCE
+FLOOR_SHIFT_MAX = 0.15      # m: a plan's floor correction is clipped to +-this (garbage plans)
+_TOES = (10, 11)
+
+
+# --------------------------------------------------------------------------------------------
+# References (motion_lib.Frame pytrees, with or without a leading frame axis)
+def _standing_quats(yaw):
+    """Local rotations of the relaxed standing pose facing ``yaw`` (jnp). yaw: () -> (22, 4)."""
+    q = jnp.asarray(ML.standing_local_quats(0.0))
+    return q.at[0].set(R.yaw_to_quat(jnp.asarray(yaw, jnp.float32)))
+
+
+def standing_reference(xy, yaw, scale: float) -> ML.Frame:
+    """The humanoid's standing pose (soles on z = 0) at pelvis ground position ``xy`` (2,),
+    facing ``yaw`` (), zero velocities, as one reference frame (actor fields: zeros)."""
+    q = _standing_quats(yaw)
+    root = jnp.concatenate([jnp.asarray(xy, jnp.float32),
+                            jnp.full((1,), H.standing_root_height(scale), jnp.float32)])
+    pos, glob = S.forward_kinematics(q, root, S.rest_offsets(scale))
+    z3 = jnp.zeros((NJ, 3), jnp.float32)
+    return ML.Frame(joints=pos, local_quats=q, global_quats=R.quat_normalize(glob),
+                    joint_vel=z3, joint_angvel=z3, root_vel=jnp.zeros(3), root_angvel_local=jnp.zeros(3),
+                    hinge_vel=jnp.zeros(H.NUM_HINGES), actor=z3, pred_actor=z3,
+                    present=jnp.asarray(True))
+
+
+def _fd(x):
+    """Forward difference along axis 0 times FPS, last row repeated. (k, ...) -> (k, ...)."""
+    d = (x[1:] - x[:-1]) * FPS
+    return jnp.concatenate([d, d[-1:]], 0)
+
+
+def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) -> ML.Frame:
+    """Tracking reference of a planned reactor (what envs.motion_lib computes for a clip).
+
+    reactor: (k, 22, 3) planned joints (only the pelvis, row 0, is used: the root);
+    reactor_rot: (k, 22, 4) planned local rotations (joint 0 global).
+    Joints and global rotations are forward kinematics with the humanoid's bone offsets
+    (``skeleton.rest_offsets(scale)``), so the reference is reachable by the model; ``floor``:
+    the whole plan is shifted vertically so the lowest toe joint of its 10th-percentile frame is
+    on z = 0 (clipped to +-FLOOR_SHIFT_MAX). Velocities: forward differences (frame t -> t+1, the
+    last frame repeats the previous one's), angular velocities from consecutive rotations.
+    -> Frame with a leading k axis (actor fields: zeros; present True).
+    """
+    rot = R.quat_normalize(jnp.asarray(reactor_rot, jnp.float32))
+    root = jnp.asarray(reactor, jnp.float32)[:, 0]
+    pos, glob = S.forward_kinematics(rot, root, S.rest_offsets(scale))
+    if floor:
+        low = jnp.min(pos[:, list(_TOES), 2], axis=-1)
+        shift = jnp.clip(jnp.percentile(low, 10.0), -FLOOR_SHIFT_MAX * scale, FLOOR_SHIFT_MAX * scale)
+        pos = pos - jnp.array([0.0, 0.0, 1.0]) * shift
+    glob = R.quat_normalize(glob)
+    nxt = lambda x: jnp.concatenate([x[1:], x[-1:]], 0)  # noqa: E731
+    ang_w = R.quat_to_axis_angle(R.quat_mul(nxt(glob), R.quat_conj(glob))) * FPS
+    ang_w = jnp.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
+    ang_l = R.quat_to_axis_angle(R.quat_mul(R.quat_conj(rot[:, 0]), nxt(rot[:, 0]))) * FPS
+    ang_l = jnp.concatenate([ang_l[:-1], ang_l[-2:-1]], 0)
+    hinge = H.hinge_targets(rot)
+    d = hinge[1:] - hinge[:-1]
+    dh = jnp.arctan2(jnp.sin(d), jnp.cos(d)) * FPS          # wrapped to (-pi, pi]
+    k = rot.shape[0]
+    z3 = jnp.zeros((k, NJ, 3), jnp.float32)
+    return ML.Frame(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),
+                    joint_angvel=ang_w, root_vel=_fd(pos[:, 0]), root_angvel_local=ang_l,
+                    hinge_vel=jnp.concatenate([dh, dh[-1:]], 0).astype(jnp.float32),
+                    actor=z3, pred_actor=z3, present=jnp.ones((k,), bool))
+
+
+def warmup_xy_yaw(actor_frame):
+    """Where the waiting reactor stands: WARMUP_DISTANCE in front of the actor, facing it.
+    actor_frame: (22, 3) -> (xy (2,), yaw ()). (planner.online.warmup_pose in JAX.)"""
+    yaw = S.heading_yaw(actor_frame)
+    xy = actor_frame[0, :2] + WARMUP_DISTANCE * jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+    return xy, yaw + jnp.pi
+
+
+def warmup_joints(actor_frame, scale: float):
+    """The planner-side warm-up pose (skeleton.standing_pose facing the actor, as
+    planner.online.warmup_pose). actor_frame: (22, 3) -> (22, 3)."""
+    xy, yaw = warmup_xy_yaw(actor_frame)
+    root = jnp.concatenate([xy, jnp.full((1,), S.REST_POSITIONS[0, 2] * scale)])
+    pos, _ = S.forward_kinematics(_standing_quats(yaw), root, S.rest_offsets(scale))
+    return pos
+
+
+def _select(pred, a, b):
+    """Pytree where(pred, a, b) with a scalar predicate."""
+    return jax.tree_util.tree_map(lambda x, y: jnp.where(pred, x, y), a, b)
+
+
+def _index(tree, i):
+    return jax.tree_util.tree_map(lambda x: x[i], tree)
+
+
+def _push(hist, x):
+    """Drop the oldest frame of ``hist`` (h, ...) and append ``x`` (...)."""
+    return jnp.concatenate([hist[1:], x[None]], 0)
+
+
+# --------------------------------------------------------------------------------------------
+# The tracker + physics (shared by the interaction step and the live PhysicsStepper)
+@dataclasses.dataclass(frozen=True, eq=False)
+class TrackerPhysics:
+    """The MJX humanoid driven by the tracker policy: static pieces and one pure ``track``.
+
+    networks: the tracker's Brax PPO networks (``humanx_jax.policy.make_networks``);
+    env_cfg: the ``envs.tracking.EnvConfig`` the tracker was trained with (scale, action_scale,
+    solver iterations); fall_drop / fail_distance: the failure rule (module docstring).
+    """
+
+    networks: object
+    env_cfg: T.EnvConfig = T.EnvConfig()
+    fall_drop: float = 0.4
+    fail_distance: float = 0.5
+
+    def __post_init__(self):
+        _ = self.mx, self.template  # build the static pieces outside any trace
+
+    @property
+    def scale(self) -> float:
+        return float(self.env_cfg.scale)
+
+    @cached_property
+    def mj_model(self):
+        m = H.build_model(self.scale)
+        m.opt.iterations = int(self.env_cfg.solver_iterations)
+        m.opt.ls_iterations = int(self.env_cfg.ls_iterations)
+        return m
+
+    @cached_property
+    def mx(self):
+        return mjx.put_model(self.mj_model)
+
+    @cached_property
+    def template(self):
+        """A fresh mjx.Data (every field finite) to reset from."""
+        with jax.ensure_compile_time_eval():
+            return mjx.make_data(self.mx)
+
+    def data_at(self, ref: ML.Frame):
+        """mjx.Data of the humanoid placed on ``ref`` (one frame) at rest (zero velocity)."""
+        qpos = H.qpos_from_pose(ref.local_quats, ref.joints[0]).astype(self.template.qpos.dtype)
+        return self.template.replace(qpos=qpos, ctrl=H.hinge_targets(ref.local_quats)
+                                     .astype(self.template.ctrl.dtype))
+
+    def joints(self, data):
+        """Joint positions (22, 3) of an mjx.Data (forward kinematics of its qpos)."""
+        return T.kinematics_of(data, self.scale).joints
+
+    def track(self, tracker_params, data, ref: ML.Frame, actor_obs, pred_obs, fallback):
+        """One control step toward ``ref``; resets on failure.
+
+        tracker_params: (normalizer, policy, value) of the policy; data: mjx.Data of the
+        humanoid at frame n-1; ref: the reference Frame of frame n; actor_obs, pred_obs: (22, 3)
+        real and predicted actor joints (world); fallback: (22, 3) the last good reactor pose
+        (finite), whose pelvis ground position and heading a reset stands on.
+        Returns (data, joints (22, 3) simulated reactor of frame n, info dict: reset () bool,
+        nonfinite () bool, fell () bool, error () m mean joint distance to ref before a reset).
+        """
+        from humanx_jax.policy import act
+
+        cfg = self.env_cfg
+        sim = T.kinematics_of(data, self.scale)
+        obs = T.observation(sim, ref, actor_obs, pred_obs, jnp.asarray(True))
+        obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        action = act(self.networks, tracker_params, obs)
+        action = jnp.where(jnp.isfinite(action), action, 0.0)
+        ctrl = H.hinge_targets(ref.local_quats) + cfg.action_scale * jnp.clip(action, -1.0, 1.0)
+        data = data.replace(ctrl=ctrl.astype(data.ctrl.dtype))
+        data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
+        joints = self.joints(data)
+        finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+                  & jnp.all(jnp.isfinite(joints)))
+        err = jnp.mean(jnp.linalg.norm(joints - ref.joints, axis=-1))
+        fell = joints[0, 2] < ref.joints[0, 2] - self.fall_drop * self.scale
+        fail = ~finite | fell | ~(err <= self.fail_distance)
+        xy, yaw = fallback[0, :2], S.heading_yaw(fallback)
+        safe = self.data_at(standing_reference(xy, yaw, self.scale))
+        data = _select(fail, safe, data)
+        joints = jnp.where(fail, self.joints(safe), joints)
+        info = dict(reset=fail, nonfinite=~finite, fell=fell & finite,
+                    error=jnp.where(finite, err, jnp.inf))
+        return data, joints, info
+
+
+# --------------------------------------------------------------------------------------------
+@struct.dataclass
+class InteractionState:
+    """Everything one interaction carries from frame to frame (a pytree)."""
+
+    actor_hist: jax.Array      # (h, 22, 3) real actor, frames t-h .. t-1
+    pred_hist: jax.Array       # (h, 22, 3) predicted actor used for those frames
+    reactor_hist: jax.Array    # (h, 22, 3) reactor output (simulated in physics mode)
+    plan_reactor: jax.Array    # (k, 22, 3) current plan: the planner's reactor joints
+    plan_actor: jax.Array      # (k, 22, 3) current plan: the predicted actor
+    plan_ref: ML.Frame         # the plan as tracking reference (leading k axis)
+    plan_start: jax.Array      # () int32 frame of the plan's frame 0 (-1: no plan yet)
+    warm_ref: ML.Frame         # warm-up reference (standing, facing the first actor frame)
+    warm_joints: jax.Array     # (22, 3) the planner-side warm-up pose
+    data: object               # mjx.Data of the humanoid (the reactor's frame t-1)
+    last_good: jax.Array       # (22, 3) last reactor output (always finite)
+    t: jax.Array               # () int32 frames received so far
+    events: jax.Array          # () int32 physics resets so far
+    replans: jax.Array         # () int32 plans made so far
+    bad_plans: jax.Array       # () int32 non-finite plans replaced by a hold
+    rng: jax.Array             # PRNG key; plan i samples with fold_in(rng, i)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class InteractionSystem:
+    """Static pieces of the interaction step (see the module docstring).
+
+    planner: the Planner (h, k, denoiser); physics: TrackerPhysics, or None for a kinematic-only
+    system; replan_every: frames between plan starts; use_physics: False runs the kinematic path
+    (output = plan frame) even when ``physics`` is given; scale: body scale of the reactor
+    (default: the tracker's); compiler_options: passed to ``jax.jit`` of the jitted entry points
+    (e.g. ``{"xla_backend_optimization_level": "0"}`` for quicker compiles in tests).
+    """
+
+    planner: Planner
+    physics: TrackerPhysics | None = None
+    replan_every: int = 10
+    use_physics: bool = True
+    scale: float | None = None
+    guidance: float | None = None
+    compiler_options: dict | None = None
+
+    def __post_init__(self):
+        if self.replan_every < 1:
+            raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+        if self.use_physics and self.physics is None:
+            raise ValueError("a physics interaction needs a tracker (TrackerPhysics)")
+        object.__setattr__(self, "traces", 0)
+
+    # ---------------------------------------------------------------- static facts
+    @property
+    def h(self) -> int:
+        return self.planner.h
+
+    @property
+    def k(self) -> int:
+        return self.planner.k
+
+    @property
+    def body_scale(self) -> float:
+        if self.scale is not None:
+            return float(self.scale)
+        return self.physics.scale if self.physics is not None else 1.0
+
+    @property
+    def text_dim(self) -> int:
+        return int(self.planner.cfg.denoiser.text_dim)
+
+    @staticmethod
+    def params(planner_params, stats, tracker_params=None) -> dict:
+        """The ``params`` pytree of :meth:`step`."""
+        return {"planner": planner_params, "stats": stats, "tracker": tracker_params}
+
+    def is_replan_frame(self, n: int) -> bool:
+        """Whether frame n starts a plan (host-side mirror of the rule in :meth:`step`)."""
+        return n >= self.h and (n - self.h) % self.replan_every == 0
+
+    # ---------------------------------------------------------------- state
+    def init_state(self, actor_frame, rng) -> InteractionState:
+        """State before frame 0. actor_frame: (22, 3) the first actor frame (the warm-up pose
+        faces it); rng: PRNG key. Pure (jit/vmap)."""
+        a0 = jnp.asarray(actor_frame, jnp.float32)
+        scale = self.body_scale
+        xy, yaw = warmup_xy_yaw(a0)
+        warm_ref = standing_reference(xy, yaw, scale)
+        warm = warmup_joints(a0, scale)
+        h, k = self.h, self.k
+        rep = lambda x, n: jnp.broadcast_to(x, (n,) + x.shape)  # noqa: E731
+        reactor0 = warm_ref.joints if self.use_physics else warm
+        if self.physics is not None:
+            data = self.physics.data_at(warm_ref)
+        else:
+            data = jnp.zeros(())
+        return InteractionState(
+            actor_hist=rep(a0, h), pred_hist=rep(a0, h), reactor_hist=rep(reactor0, h),
+            plan_reactor=rep(warm, k), plan_actor=rep(a0, k),
+            plan_ref=jax.tree_util.tree_map(lambda x: rep(x, k), warm_ref),
+            plan_start=jnp.int32(-1), warm_ref=warm_ref, warm_joints=warm, data=data,
+            last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), replans=jnp.int32(0),
+            bad_plans=jnp.int32(0), rng=rng)
+
+    # ---------------------------------------------------------------- the step
+    def _replan(self, params, s: InteractionState, text, has_text) -> InteractionState:
+        """Plan frames t .. t+k-1 from the histories. A non-finite plan is replaced by holding
+        the current target still (flagged by ``plan_bad`` in the step's output)."""
+        key = jax.random.fold_in(s.rng, s.replans)   # plan i's noise: as OnlinePlanner's window i
+        out = self.planner.sample_window(params["planner"], params["stats"], s.reactor_hist[None],
+                                         s.actor_hist[None], text[None], has_text[None], key,
+                                         guidance=self.guidance)
+        reactor, actor, rot = out["reactor"][0], out["actor"][0], out["reactor_rot"][0]
+        ok = jnp.all(jnp.isfinite(reactor)) & jnp.all(jnp.isfinite(rot)) & jnp.all(jnp.isfinite(actor))
+        ref = reference_from_plan(jnp.where(ok, reactor, 0.0), jnp.where(ok, rot, 1.0),
+                                  self.body_scale)
+        k = self.k
+        cur = _select(s.plan_start >= 0,
+                      _index(s.plan_ref, jnp.clip(s.t - s.plan_start, 0, k - 1)), s.warm_ref)
+        zero = jnp.zeros_like
+        cur = cur.replace(joint_vel=zero(cur.joint_vel), joint_angvel=zero(cur.joint_angvel),
+                          root_vel=zero(cur.root_vel), root_angvel_local=zero(cur.root_angvel_local),
+                          hinge_vel=zero(cur.hinge_vel))
+        rep = lambda x: jnp.broadcast_to(x, (k,) + x.shape)  # noqa: E731
+        hold = (rep(s.reactor_hist[-1]), rep(s.actor_hist[-1]), jax.tree_util.tree_map(rep, cur))
+        plan_reactor, plan_actor, plan_ref = _select(ok, (reactor, actor, ref), hold)
+        # plan_start does not depend on the plan's values: it stays unbatched under rollout's vmap
+        return s.replace(plan_reactor=plan_reactor, plan_actor=plan_actor, plan_ref=plan_ref,
+                         plan_start=s.t, replans=s.replans + 1,
+                         bad_plans=s.bad_plans + (~ok).astype(jnp.int32))
+
+    def step(self, params, state: InteractionState, actor_frame, text_embedding, has_text=None):
+        """One frame of the interaction. Pure; jit/vmap freely.
+
+        params: :meth:`params` dict; state: InteractionState; actor_frame: (22, 3) the real
+        actor's joints of this frame (world, Z up, metres); text_embedding: (E,) prompt
+        embedding (zeros: no prompt); has_text: () 1/0, default: any non-zero embedding.
+        Returns (state, out) with out: reactor (22, 3) the reactor of this frame (simulated,
+        or the plan frame when physics is off), plan (22, 3) the kinematic plan frame (the
+        planner's joints; the warm-up pose before the first plan), target (22, 3) the tracking
+        reference joints, pred_actor (22, 3), qpos (70,) (physics; zeros otherwise),
+        replanned, plan_bad, warmup, reset, actor_bad, plan_exhausted () bool, plan_age () int32 (frames
+        since the plan's frame 0), events () int32 (resets so far), error () m (mean joint
+        distance reactor - target).
+        """
+        object.__setattr__(self, "traces", self.traces + 1)   # counts traces (jit compiles)
+        text = jnp.asarray(text_embedding, jnp.float32)
+        has = (jnp.any(text != 0.0) if has_text is None else jnp.asarray(has_text) > 0)
+        has = has.astype(jnp.float32)
+        a_in = jnp.asarray(actor_frame, jnp.float32)
+        actor_ok = jnp.all(jnp.isfinite(a_in))
+        actor = jnp.where(actor_ok, a_in, state.actor_hist[-1])
+        n = state.t
+
+        due = (n >= self.h) & ((n - self.h) % self.replan_every == 0)
+        before, bad_before = state.replans, state.bad_plans
+        state = jax.lax.cond(due, lambda s: self._replan(params, s, text, has), lambda s: s, state)
+        replanned = state.replans > before
+        plan_bad = state.bad_plans > bad_before
+
+        has_plan = state.plan_start >= 0
+        age = n - state.plan_start
+        i = jnp.clip(age, 0, self.k - 1)
+        ref = _select(has_plan, _index(state.plan_ref, i), state.warm_ref)
+        plan_joints = jnp.where(has_plan, state.plan_reactor[i], state.warm_joints)
+        pred_now = jnp.where(has_plan, state.plan_actor[i], actor)
+
+        if self.use_physics:
+            data, reactor, info = self.physics.track(params["tracker"], state.data, ref,
+                                                     state.actor_hist[-1], state.pred_hist[-1],
+                                                     state.last_good)
+            qpos = data.qpos
+            reset = info["reset"]
+        else:
+            data, reactor, reset = state.data, plan_joints, jnp.asarray(False)
+            qpos = jnp.zeros(7 + H.NUM_HINGES, jnp.float32)
+        good = jnp.all(jnp.isfinite(reactor))
+        reactor = jnp.where(good, reactor, state.last_good)
+        events = state.events + reset.astype(jnp.int32)
+        state = state.replace(
+            actor_hist=_push(state.actor_hist, actor), pred_hist=_push(state.pred_hist, pred_now),
+            reactor_hist=_push(state.reactor_hist, reactor), data=data, last_good=reactor,
+            t=n + 1, events=events)
+        out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
+                   qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad, warmup=~has_plan,
+                   reset=reset, actor_bad=~actor_ok, plan_exhausted=has_plan & (age >= self.k),
+                   plan_age=jnp.where(has_plan, age, -1).astype(jnp.int32), events=events,
+                   error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)))
+        return state, out
+
+    @cached_property
+    def step_jit(self):
+        """``jax.jit(self.step)``: compiled once; pass float32 arrays (``has_text`` positional,
+        e.g. ``jnp.float32(1)``) -- a weak-typed argument (``jnp.full(shape, nan)``, a Python
+        float) is a different signature and compiles again."""
+        return jax.jit(self.step, compiler_options=self.compiler_options)
+
+    @cached_property
+    def init_jit(self):
+        return jax.jit(self.init_state, compiler_options=self.compiler_options)
+
+    # ---------------------------------------------------------------- batched rollouts
+    @staticmethod
+    def _axes(state: InteractionState):
+        """vmap axes of a batch of states: 0 everywhere except the shared frame counter and
+        plan start (unbatched, so the replan lax.cond keeps a scalar predicate)."""
+        axes = jax.tree_util.tree_map(lambda _: 0, state)
+        return axes.replace(t=None, plan_start=None)
+
+    def rollout(self, params, actor_seq, text, has_text, rng):
+        """B interactions of T frames, all starting at frame 0.
+
+        actor_seq: (B, T, 22, 3) real actor joints; text: (B, E) embeddings; has_text: (B,)
+        1/0; rng: one PRNG key (split per interaction). Pure; jit it (or use rollout_jit).
+        Returns the per-frame outputs of :meth:`step` stacked as (B, T, ...) plus
+        ``events`` (B,) total resets and ``replans`` (B,) plans made.
+        """
+        actor_seq = jnp.asarray(actor_seq, jnp.float32)
+        b = actor_seq.shape[0]
+        keys = jax.random.split(rng, b)
+        s0 = jax.vmap(self.init_state)(actor_seq[:, 0], keys)
+        s0 = s0.replace(t=s0.t[0], plan_start=s0.plan_start[0])
+        axes = self._axes(s0)
+        vstep = jax.vmap(self.step, in_axes=(None, axes, 0, 0, 0), out_axes=(axes, 0))
+        text = jnp.asarray(text, jnp.float32)
+        has_text = jnp.asarray(has_text, jnp.float32)
+
+        def body(s, a_t):
+            return vstep(params, s, a_t, text, has_text)
+
+        s_end, outs = jax.lax.scan(body, s0, jnp.swapaxes(actor_seq, 0, 1))
+        outs = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 0, 1), outs)
+        outs["total_events"] = s_end.events
+        outs["total_replans"] = s_end.replans
+        return outs
+
+    @cached_property
+    def rollout_jit(self):
+        return jax.jit(self.rollout, compiler_options=self.compiler_options)
+
+    # ---------------------------------------------------------------- host helpers
+    def run(self, params, actor, text, has_text=None, rng=None):
+        """One interaction over a whole actor sequence on the host, frame by frame through
+        :attr:`step_jit` (what a live loop does). actor: (T, 22, 3); text: (E,).
+        -> dict of NumPy arrays (T, ...)."""
+        actor = jnp.asarray(actor, jnp.float32)
+        rng = jax.random.PRNGKey(0) if rng is None else rng
+        state = self.init_jit(actor[0], rng)
+        has = jnp.asarray(np.any(np.asarray(text) != 0) if has_text is None else has_text,
+                          jnp.float32)
+        text = jnp.asarray(text, jnp.float32)
+        outs = []
+        for t in range(actor.shape[0]):
+            state, out = self.step_jit(params, state, actor[t], text, has)
+            outs.append(out)
+        return {k: np.stack([np.asarray(o[k]) for o in outs]) for k in outs[0]}
+
+
+# --------------------------------------------------------------------------------------------
+def tracker_physics(tracker, **kw) -> TrackerPhysics:
+    """TrackerPhysics of a loaded ``humanx_jax.policy.Tracker``."""
+    env = dict(tracker.env_config)
+    fields = {f.name for f in dataclasses.fields(T.EnvConfig)}
+    unknown = sorted(set(env) - fields)
+    if unknown:
+        raise ValueError(f"tracker checkpoint: unknown env settings {unknown}")
+    cfg = T.EnvConfig(**env)
+    if int(tracker.meta.get("obs_size", T.OBS_SIZE)) != T.OBS_SIZE:
+        raise ValueError(f"tracker checkpoint: observation size {tracker.meta.get('obs_size')} "
+                         f"does not match this code's {T.OBS_SIZE}")
+    if int(tracker.meta.get("action_size", H.NUM_ACTUATORS)) != H.NUM_ACTUATORS:
+        raise ValueError(f"tracker checkpoint: action size {tracker.meta.get('action_size')} "
+                         f"!= the humanoid's {H.NUM_ACTUATORS}")
+    return TrackerPhysics(tracker.networks, cfg, **kw)
+
+
+def load_system(planner_path=None, tracker_path=None, replan_every: int = 10,
+                physics: bool = True, compiler_options=None, guidance=None):
+    """(InteractionSystem, params, embed) from checkpoint folders.
+
+    planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
+    checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
+    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
+    """
+    from humanx_jax.policy import load_tracker
+    from humanx_jax.react import default_planner_path, default_tracker_path
+    from humanx_jax.text import TextEncoder
+    from train.planner import load_planner
+
+    path = Path(planner_path) if planner_path else default_planner_path()
+    planner, p_params, stats, _ = load_planner(path)
+    tracker = None
+    if physics or tracker_path:
+        tpath = Path(tracker_path) if tracker_path else default_tracker_path()
+        if not tpath.exists():
+            raise FileNotFoundError(f"no tracker checkpoint at {tpath}")
+        tracker = load_tracker(tpath)
+    phys = tracker_physics(tracker) if tracker is not None else None
+    system = InteractionSystem(planner, phys, replan_every=int(replan_every),
+                               use_physics=bool(physics), compiler_options=compiler_options,
+                               guidance=guidance)
+    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
+    if enc.dim != system.text_dim:
+        raise ValueError(f"text encoder dim {enc.dim} != the planner's {system.text_dim}")
+    params = system.params(p_params, stats, None if tracker is None else tracker.params)
+    return system, params, enc.embed
