@@ -6,3 +6,16 @@ denoiser:
   hidden: 256
   heads: 4
   mlp_ratio: 2.0
+# Tracker: Brax PPO settings sized for one GPU (H100/H200); see benchmarks/NOTES.md "Tracker".
+tracker:
+  num_envs: 4096
+  unroll_length: 20
+  batch_size: 1024
+  num_minibatches: 16
+  num_updates_per_batch: 4
+  learning_rate: 0.0003
+  entropy_cost: 0.001
+  discounting: 0.97
+  total_steps: 200000000
+  epoch_steps: 2000000
+  eval_envs: 256

@@ -322,3 +322,29 @@ def frame(lib: MotionLib, clip, t) -> Frame:
                  joint_angvel=lib.joint_angvel[i], root_vel=lib.root_vel[i],
                  root_angvel_local=lib.root_angvel_local[i], hinge_vel=lib.hinge_vel[i],
                  actor=lib.actor[i], pred_actor=lib.pred_actor[i], present=lib.present[clip])
+
+
+_ARRAY_FIELDS = ("joints", "local_quats", "global_quats", "joint_vel", "joint_angvel", "root_vel",
+                 "root_angvel_local", "hinge_vel", "actor", "pred_actor", "offsets", "lengths",
+                 "present", "clip_of_frame")
+
+
+def save_lib(lib: MotionLib, path) -> None:
+    """Write a library to an ``.npz`` (atomically): building one from captures runs inverse
+    kinematics, which is slow on a CPU, so callers cache the result."""
+    from humanx_jax.motion import atomic_write
+
+    arrays = {k: np.asarray(getattr(lib, k)) for k in _ARRAY_FIELDS}
+    arrays["scale"] = np.float64(lib.scale)
+    arrays["names"] = np.array(lib.names, dtype=str)
+    atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+
+
+def load_lib(path) -> MotionLib:
+    """Inverse of :func:`save_lib`."""
+    with np.load(path) as z:
+        missing = [k for k in _ARRAY_FIELDS if k not in z]
+        if missing:
+            raise MotionFormatError(f"{path}: not a motion library (missing {missing})")
+        return MotionLib(**{k: jnp.asarray(z[k]) for k in _ARRAY_FIELDS},
+                         scale=float(z["scale"]), names=tuple(str(n) for n in z["names"]))

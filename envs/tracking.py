@@ -69,7 +69,10 @@ Termination: training (``config.eval_mode`` False): any joint more than
 ``termination_distance`` (0.25 m) from ``ref[t]``; eval: the mean joint distance above
 ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
 non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
-(1 while the mean error has stayed <= 0.5 m this episode), ``actor_contacts`` (reactor joints
+(1 while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that
+terminates by the rule or non-finite physics: summed over an episode, as Brax's evaluator does,
+it is 1 for a failed episode), ``mpjpe_mm_per_step`` (the same mean error; Brax's evaluator
+divides ``*_per_step`` sums by the episode length), ``actor_contacts`` (reactor joints
 within ``contact_distance`` of the actor's bone segments: a cheap interpenetration proxy),
 and ``r_phc``, ``w``, ``r_root``.
 
@@ -373,7 +376,7 @@ class TrackingEnv(brax_base.Env):
         obs = self._obs(info, sim, real, pred, fr.present)
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
-                       success=jnp.ones(()),
+                       success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
                        actor_contacts=actor_contacts(sim.joints, fr.actor, cfg.contact_distance),
                        r_phc=zero, w=zero, r_root=zero)
         return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
@@ -414,7 +417,9 @@ class TrackingEnv(brax_base.Env):
         obs = self._obs(info, sim, real, pred, ref.present)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         reward = jnp.where(finite, reward, 0.0)
-        metrics = dict(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
+        metrics = dict(state.metrics)   # keep keys wrappers added (Brax's EvalWrapper: reward)
+        metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
+                       fail=fail.astype(jnp.float32), mpjpe_mm_per_step=1000.0 * mean_d,
                        actor_contacts=actor_contacts(sim.joints, ref.actor, cfg.contact_distance),
                        r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"])
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,

@@ -1,0 +1,148 @@
+"""`humanx train tracker`: real Brax PPO on the real MJX tracking env (tiny config), chunked
+resume with Orbax checkpoints, curves; and the tracker evaluation's numbers on known cases."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+@pytest.mark.timeout(1600)
+def test_train_resume_and_reward_rises(tmp_path):
+    """One process (one set of compiles per train call): a time-limited first chunk stops after
+    its first epoch with a checkpoint, --resume finishes the run; the stochastic policy's
+    held-out reward rises (its initial action noise hurts tracking; PPO shrinks it)."""
+    code = textwrap.dedent(f"""
+        import json
+        from pathlib import Path
+        from humanx_jax.config import load_config
+        from humanx_jax import checkpoint as ckpt
+        from humanx_jax.policy import load_tracker
+        from train.tracker import build_libraries, train_tracker
+        over = ["tracker.deterministic_eval=false", "tracker.total_steps=2400",
+                "tracker.epoch_steps=480", "tracker.learning_rate=0.003", "tracker.entropy_cost=0.0",
+                "tracker.env={{episode_length: 20, reset_kinematics: false, action_scale: 0.6}}"]
+        cfg = load_config("tiny", over)
+        libs = build_libraries(cfg)
+        out = Path({str(tmp_path)!r}) / "run"
+        s1 = train_tracker(cfg, out, max_seconds=1.0, progress=False, libraries=libs)
+        assert s1["stopped_by_time"] and s1["env_steps"] == 480, s1
+        try:
+            train_tracker(cfg, out, progress=False, libraries=libs)
+            raise SystemExit("expected FileExistsError")
+        except FileExistsError:
+            pass
+        s2 = train_tracker(cfg, out, resume=True, progress=False, libraries=libs)
+        assert s2["finished"] and s2["env_steps"] == 2400, s2
+        rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+        steps = [r["env_steps"] for r in rows]
+        assert steps == [0, 480, 480, 960, 1440, 1920, 2400], steps
+        rewards = [r["eval/episode_reward"] for r in rows]
+        print("REWARDS", json.dumps(rewards))
+        t = load_tracker(out / "checkpoints")
+        assert t.meta["env_steps"] == 2400 and t.meta["kind"] == "tracker"
+        assert (out / "curves.png").stat().st_size > 1000
+        print("OK")
+    """)
+    # JAX's persistent compilation cache: the resumed chunk's graphs equal the first chunk's,
+    # so the second train call loads them instead of compiling again
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
+               JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
+               JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=1500)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "OK" in res.stdout
+    rewards = json.loads(res.stdout.split("REWARDS")[1].splitlines()[0])
+    # first evaluation (untrained) vs the mean of the last two
+    assert np.mean(rewards[-2:]) > rewards[0] + 0.5, rewards
+
+
+def _roll(sim, ref, valid, failed, actor=None, present=None):
+    C = sim.shape[0]
+    return dict(sim=sim, ref=ref, valid=valid, failed=np.asarray(failed),
+                actor=actor if actor is not None else ref + 100.0,
+                present=np.asarray(present if present is not None else [False] * C),
+                lengths=valid.sum(1), names=[f"c{i}" for i in range(C)])
+
+
+def test_tracking_metrics_known_answers():
+    from eval.tracking import tracking_metrics
+    from humanx_jax.skeleton import standing_pose
+
+    T = 10
+    pose = np.asarray(standing_pose((0.0, 0.0), 0.0), np.float32)
+    ref = np.broadcast_to(pose, (2, T, 22, 3)).copy()
+    ref[:, :, :, 0] += np.arange(T)[None, :, None] * 0.03          # walking along +X
+    sim = ref.copy()
+    sim[0, :, :, 1] += 0.02                                          # 20 mm off, constant
+    sim[1, :, :, 2] += 0.6                                           # fails (0.6 m) ...
+    valid = np.ones((2, T), bool)
+    valid[1, 5:] = False                                             # ... at frame 5
+    m = tracking_metrics(_roll(sim, ref, valid, [False, True]))
+    assert m["success_rate"] == 0.5
+    assert abs(m["mpjpe_g"] - 20.0) < 1e-3 and abs(m["mpjpe_l"]) < 1e-3   # a rigid offset
+    assert abs(m["vel"]) < 1e-3 and abs(m["accel"]) < 1e-3            # same motion, shifted
+    assert abs(m["mpjpe_g_all"] - (20.0 + 600.0) / 2) < 1e-2
+    assert m["per_clip"][1]["frames"] == 5
+    assert "iv_cm3" not in m                                          # no actor present
+
+
+def test_tracking_metrics_interpenetration_with_actor():
+    from eval.tracking import tracking_metrics
+    from humanx_jax.skeleton import standing_pose
+
+    T = 6
+    pose = np.asarray(standing_pose((0.0, 0.0), 0.0), np.float32)
+    sim = np.broadcast_to(pose, (2, T, 22, 3)).copy()
+    actor = sim.copy()
+    actor[1] += np.array([3.0, 0.0, 0.0], np.float32)               # clip 1: 3 m apart
+    valid = np.ones((2, T), bool)
+    m = tracking_metrics(_roll(sim, sim.copy(), valid, [False, False], actor, [True, True]),
+                         iv_every=1)
+    # clip 0: the actor stands inside the reactor -> a large overlap; clip 1: none
+    assert m["per_clip"][0]["iv_cm3"] > 1e4 and m["per_clip"][1]["iv_cm3"] == 0.0
+    assert abs(m["iv_cm3"] - m["per_clip"][0]["iv_cm3"] / 2) < 1e-3
+
+
+@pytest.fixture(scope="module")
+def small_tracker(tmp_path_factory):
+    import jax
+
+    from envs.tracking import OBS_SIZE
+    from envs import humanoid as H
+    from humanx_jax import policy as P
+
+    nets = P.make_networks(OBS_SIZE, H.NUM_ACTUATORS, (16,), (16,))
+    params = P.init_params(nets, OBS_SIZE, jax.random.PRNGKey(0))
+    # zero policy weights: the action is 0 (pure PD on the reference targets)
+    params = (params[0], jax.tree_util.tree_map(np.zeros_like, params[1]), params[2])
+    d = tmp_path_factory.mktemp("trk")
+    P.save_tracker(d, 1, params, dict(obs_size=OBS_SIZE, action_size=H.NUM_ACTUATORS,
+                                      policy_hidden=[16], value_hidden=[16],
+                                      env=dict(reset_kinematics=False), env_steps=1))
+    return P.load_tracker(d)
+
+
+def test_track_clips_standing_reference(small_tracker):
+    """A standing reference, zero action (PD on the reference targets): the humanoid stays up
+    for 1 s, a few cm from the reference, and the rollout's masks and shapes are right."""
+    from envs import motion_lib as ML
+    from eval.tracking import track_clips, tracking_metrics
+
+    lib = ML.concatenate([ML.from_motions([ML.standing_motion(30)]),
+                          ML.from_motions([ML.standing_motion(20)])])
+    roll = track_clips(small_tracker, lib)
+    assert roll["sim"].shape == (2, 30, 22, 3) and roll["valid"].shape == (2, 30)
+    assert roll["valid"][1, 20:].sum() == 0 and roll["valid"][0].all()
+    m = tracking_metrics(roll)
+    assert m["success_rate"] == 1.0 and m["mpjpe_g"] < 60.0, m
