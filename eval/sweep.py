@@ -5,12 +5,17 @@ All test interactions are cropped to one length and planned together: each plann
 jit-compiled batched call (``Planner.sample_window``), so the sweep is a handful of large calls
 per seed on any device. Every metric is computed for ``seeds`` planner seeds and reported as the
 mean with a 95% interval, next to a ground-truth row.
+
+The pieces (:func:`load_test_split`, :func:`sweep_model`, :func:`sweep_ground_truth`) are shared
+with ``humanx eval table`` (``eval/table.py``), which runs the baselines of
+``humanx_jax/baselines.py`` and the ablations through the same code.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from functools import partial
 from pathlib import Path
 
 import jax
@@ -18,19 +23,34 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def batched_react(planner, params, stats, actors, text, has_text, seed: int):
-    """Algorithm 1 for a batch of equally long actor sequences.
+def window_fn(model):
+    """The model's jit-compiled ``sample_window`` (cached on the model, so every call with the
+    same batch size reuses one compile). Works for the planner and the baselines."""
+    fn = getattr(model, "sample_window_jit", None)
+    return fn if fn is not None else jax.jit(model.sample_window)
 
-    actors: (B, T, 22, 3) world joints; text: (B, E); has_text: (B,).
-    Returns (reactor (B, T, 22, 3), seconds per planner window call).
-    """
+
+def warmup_poses(actors) -> np.ndarray:
+    """The waiting reactor pose of each interaction (``planner.online.warmup_pose`` of its first
+    actor frame). actors: (B, T, 22, 3) -> (B, 22, 3)."""
     from humanx_jax.planner.online import warmup_pose
 
+    return np.stack([warmup_pose(a[0]) for a in actors]).astype(np.float32)
+
+
+def batched_react(planner, params, stats, actors, text, has_text, seed: int, warmup=None):
+    """Algorithm 1 for a batch of equally long actor sequences.
+
+    planner: any window model with ``h``, ``k`` and ``sample_window`` (the planner or a baseline
+    of ``humanx_jax.baselines``); actors: (B, T, 22, 3) world joints; text: (B, E); has_text: (B,);
+    warmup: optional (B, 22, 3) :func:`warmup_poses` of ``actors`` (computed when None).
+    Returns (reactor (B, T, 22, 3), seconds per planner window call).
+    """
     h, k = planner.h, planner.k
     B, T = actors.shape[:2]
-    fn = jax.jit(planner.sample_window)
+    fn = window_fn(planner)
     reactor = np.zeros_like(actors)
-    reactor[:, :h] = np.stack([warmup_pose(a[0]) for a in actors])[:, None]
+    reactor[:, :h] = (warmup_poses(actors) if warmup is None else warmup)[:, None]
     times = []
     for i, n in enumerate(range(h, T, k)):
         rng = jax.random.fold_in(jax.random.PRNGKey(seed), i)
@@ -44,8 +64,27 @@ def batched_react(planner, params, stats, actors, text, has_text, seed: int):
     return reactor, float(np.median(times[1:] if len(times) > 1 else times))
 
 
-def _metrics(ev, reactor, gt_reactor, actor, texts, gt_cd_stats, iv_every: int, seed: int):
+@partial(jax.jit, static_argnames="iv_every")
+def body_metrics(reactor, actor, gt_feats, gt_mean, gt_std, iv_every: int):
+    """The physics and interaction metrics of a batch, in one jit-compiled call.
+
+    reactor, actor: (N, T, 22, 3); gt_feats: (M, 100) ground-truth cross-distance features and
+    their statistics gt_mean, gt_std (100,) (:func:`cross_distance_reference`); iv_every: the
+    interpenetration volume is computed on every ``iv_every``-th frame (static). Returns a dict of
+    scalars: penetration_mm, floating_mm, skating_mm (means over interactions), iv_cm3 (the
+    maximum over frames, averaged over interactions), fid_cd, div_cd.
+    """
     from eval import metrics as M
+
+    iv = M.interpenetration_volume(reactor[:, ::iv_every], actor[:, ::iv_every])
+    cd = M.cross_distance_features(reactor, actor)
+    return {"penetration_mm": M.penetration(reactor).mean(),
+            "floating_mm": M.floating(reactor).mean(), "skating_mm": M.skating(reactor).mean(),
+            "iv_cm3": jnp.max(iv, axis=-1).mean(),
+            "fid_cd": M.fid_cd(cd, gt_feats), "div_cd": M.div_cd(cd, (gt_mean, gt_std))}
+
+
+def _metrics(ev, reactor, gt_reactor, actor, texts, gt_cd_stats, iv_every: int, seed: int):
     from eval.evaluator import reaction_quality
 
     q = reaction_quality(ev, reactor, gt_reactor, actor, texts, seed=seed)
@@ -54,79 +93,147 @@ def _metrics(ev, reactor, gt_reactor, actor, texts, gt_cd_stats, iv_every: int, 
         out["diversity"] = q["diversity"]
     if "r_precision" in q:
         out.update({f"r_precision_top{i + 1}": v for i, v in enumerate(q["r_precision"])})
-    out["penetration_mm"] = float(M.penetration(reactor).mean())
-    out["floating_mm"] = float(M.floating(reactor).mean())
-    out["skating_mm"] = float(M.skating(reactor).mean())
-    iv = M.interpenetration_volume(jnp.asarray(reactor[:, ::iv_every]),
-                                   jnp.asarray(actor[:, ::iv_every]))
-    out["iv_cm3"] = float(jnp.max(iv, axis=-1).mean())
-    cd = M.cross_distance_features(reactor, actor)
-    out["fid_cd"] = float(M.fid_cd(cd, gt_cd_stats["feats"]))
-    out["div_cd"] = float(M.div_cd(cd, gt_cd_stats["stats"]))
+    mean, std = gt_cd_stats["stats"]
+    body = body_metrics(jnp.asarray(reactor), jnp.asarray(actor), gt_cd_stats["feats"], mean, std,
+                        iv_every)
+    out.update({k: float(v) for k, v in body.items()})
     return out
 
 
-def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
-              frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
-              progress: bool = True) -> dict:
-    """Evaluate the planner on the built-in test split. Returns {"rows", "config", "seconds"}."""
-    from tqdm.auto import tqdm
+def load_model(directory):
+    """(model, params, stats, meta) from a planner or baseline checkpoint folder (by its
+    metadata's ``kind``)."""
+    from humanx_jax import checkpoint as ckpt
 
-    from eval import metrics as M
-    from eval.evaluator import Evaluator
+    kind = ckpt.read_meta(directory).get("kind")
+    if kind == "planner":
+        from train.planner import load_planner
+
+        return load_planner(directory)
+    from humanx_jax.baselines import KINDS
+
+    if kind in KINDS:
+        from train.baselines import load_baseline
+
+        return load_baseline(directory)
+    raise ckpt.CheckpointError(f"{directory}: not a planner or baseline checkpoint (kind={kind})")
+
+
+def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120, max_clips=None) -> dict:
+    """The built-in set's test split cropped to ``frames``: dict(actor (N, T, 22, 3), reactor
+    (N, T, 22, 3) the ground truth, texts (N strings, "" for none), names, warmup (N, 22, 3) the
+    waiting reactor poses of :func:`warmup_poses`)."""
     from humanx_jax.data import synth
-    from humanx_jax.react import ASSETS, default_planner_path
-    from humanx_jax.text import TextEncoder
-    from train.planner import load_planner
 
-    t_start = time.time()
-    planner, params, stats, _ = load_planner(checkpoint or default_planner_path())
-    ev = Evaluator.load(evaluator or ASSETS / "evaluator")
     clips = [c for c in synth.generate_dataset(n_clips, data_seed)
              if synth.split_of(c) == "test" and c.num_frames >= frames]
     if max_clips:
         clips = clips[:max_clips]
     if not clips:
-        raise ValueError(f"no test clip of at least {frames} frames")
+        raise ValueError(f"no test clip of at least {frames} frames in {n_clips} built-in clips")
     actor = np.stack([c.actor.joints[:frames] for c in clips])
-    gt = np.stack([c.reactor.joints[:frames] for c in clips])
-    texts = [c.text[0] if c.text else "" for c in clips]
-    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
-    text = np.stack([enc.embed(t) for t in texts])
-    has = np.array([1.0 if t else 0.0 for t in texts], np.float32)
-    gt_cd = M.cross_distance_features(gt, actor)
-    gt_cd_stats = {"feats": gt_cd, "stats": M.feature_stats(gt_cd)}
+    return {"actor": actor, "reactor": np.stack([c.reactor.joints[:frames] for c in clips]),
+            "texts": [c.text[0] if c.text else "" for c in clips],
+            "names": [c.name for c in clips], "warmup": warmup_poses(actor)}
 
-    per_seed, lat = [], []
-    gt_rows = []
-    for s in tqdm(range(seeds), desc="eval seeds", disable=not progress):
-        reactor, sec = batched_react(planner, params, stats, actor, text, has, seed=s)
+
+def cross_distance_reference(gt, actor) -> dict:
+    """Ground-truth cross-distance features and their statistics (for FID_cd / Div_cd).
+    gt, actor: (N, T, 22, 3)."""
+    from eval import metrics as M
+
+    feats = M.cross_distance_features(gt, actor)
+    return {"feats": feats, "stats": M.feature_stats(feats)}
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Per-seed metric dicts -> {metric: {"mean", "ci95"}} (Student-t 95% half-width)."""
+    from eval import metrics as M
+
+    out = {}
+    for key in rows[0]:
+        mean, half = M.mean_and_interval(jnp.asarray([r[key] for r in rows]))
+        out[key] = {"mean": float(mean), "ci95": float(half)}
+    return out
+
+
+def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int,
+                iv_every: int, gt_cd: dict, react_fn=None, progress: bool = True,
+                desc: str = "eval seeds", keep: int = 0) -> dict:
+    """Every metric of one model over ``seeds`` planner seeds.
+
+    test: :func:`load_test_split`'s dict; text: (N, E) embeddings; has_text: (N,) 1/0 (all 0: the
+    unconstrained setting); ev: the Evaluator; gt_cd: :func:`cross_distance_reference`.
+    react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window)`` replacing the
+    kinematic ``batched_react`` (physics rows). ``keep``: how many interactions of seed 0 to
+    return (for videos). Returns dict(metrics {key: {"mean", "ci95"}} including the window
+    latency at batch 1 and at batch N (ms), per_seed list, samples (keep, T, 22, 3)).
+    """
+    from tqdm.auto import tqdm
+
+    actor, gt, texts = test["actor"], test["reactor"], test["texts"]
+    if react_fn is None:
+        warm = test.get("warmup")
+        warm = warmup_poses(actor) if warm is None else warm
+
+        def react_fn(s):
+            return batched_react(model, params, stats, actor, text, has_text, seed=s, warmup=warm)
+
+    per_seed, lat, samples = [], [], None
+    for s in tqdm(range(seeds), desc=desc, disable=not progress):
+        reactor, sec = react_fn(s)
+        if not np.isfinite(reactor).all():
+            raise ValueError(f"{desc}: seed {s} produced non-finite reactor joints")
+        if s == 0:
+            samples = reactor[:keep].copy()
         lat.append(sec)
-        per_seed.append(_metrics(ev, reactor, gt, actor, texts, gt_cd_stats, iv_every, s))
-        gt_rows.append(_metrics(ev, gt, gt, actor, texts, gt_cd_stats, iv_every, s))
-    single = _latency_batch1(planner, params, stats, actor, text, has)
+        per_seed.append(_metrics(ev, reactor, gt, actor, texts, gt_cd, iv_every, s))
+    metrics = summarise(per_seed)
+    single = _latency_batch1(model, params, stats, actor, text, has_text)
+    metrics["window_latency_ms_batch1"] = {"mean": single * 1000, "ci95": 0.0}
+    metrics[f"window_latency_ms_batch{len(actor)}"] = {"mean": float(np.median(lat)) * 1000,
+                                                        "ci95": 0.0}
+    return {"metrics": metrics, "per_seed": per_seed, "samples": samples}
 
-    def summarise(rows):
-        out = {}
-        for key in rows[0]:
-            mean, half = M.mean_and_interval(jnp.asarray([r[key] for r in rows]))
-            out[key] = {"mean": float(mean), "ci95": float(half)}
-        return out
 
-    ours = summarise(per_seed)
-    ours["window_latency_ms_batch1"] = {"mean": single * 1000, "ci95": 0.0}
-    ours[f"window_latency_ms_batch{len(clips)}"] = {"mean": float(np.median(lat)) * 1000,
-                                                    "ci95": 0.0}
-    return {"rows": {"ground truth": summarise(gt_rows), "ours (kinematic)": ours},
-            "config": {"clips": len(clips), "frames": frames, "seeds": seeds, "n_clips": n_clips,
-                       "data_seed": data_seed, "iv_every": iv_every,
+def sweep_ground_truth(test: dict, ev, seeds: int, iv_every: int, gt_cd: dict) -> dict:
+    """The ground-truth row (the test reactors scored against themselves), per seed like a
+    model (only Diversity's random pairs change with the seed)."""
+    gt, actor, texts = test["reactor"], test["actor"], test["texts"]
+    return summarise([_metrics(ev, gt, gt, actor, texts, gt_cd, iv_every, s) for s in range(seeds)])
+
+
+def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
+              frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
+              progress: bool = True) -> dict:
+    """Evaluate a planner (or baseline) checkpoint on the built-in test split.
+    Returns {"rows", "config", "seconds"}."""
+    from eval.evaluator import Evaluator
+    from humanx_jax.react import ASSETS, default_planner_path
+    from humanx_jax.text import TextEncoder
+
+    t_start = time.time()
+    planner, params, stats, meta = load_model(checkpoint or default_planner_path())
+    ev = Evaluator.load(evaluator or ASSETS / "evaluator")
+    test = load_test_split(n_clips, data_seed, frames, max_clips)
+    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
+    text = np.stack([enc.embed(t) for t in test["texts"]])
+    has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
+    gt_cd = cross_distance_reference(test["reactor"], test["actor"])
+    res = sweep_model(planner, params, stats, test, text, has, ev, seeds, iv_every, gt_cd,
+                      progress=progress)
+    name = "ours (kinematic)" if meta.get("kind") == "planner" else str(meta.get("kind"))
+    return {"rows": {"ground truth": sweep_ground_truth(test, ev, seeds, iv_every, gt_cd),
+                     name: res["metrics"]},
+            "config": {"clips": len(test["actor"]), "frames": frames, "seeds": seeds,
+                       "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
                        "device": jax.devices()[0].device_kind,
                        "planner": str(checkpoint or default_planner_path())},
             "seconds": time.time() - t_start}
 
 
 def _latency_batch1(planner, params, stats, actor, text, has, repeats: int = 20):
-    fn = jax.jit(planner.sample_window)
+    fn = window_fn(planner)
     h = planner.h
     args = (params, stats, jnp.asarray(actor[:1, :h]) + jnp.array([1.0, 0.0, 0.0]),
             jnp.asarray(actor[:1, :h]), jnp.asarray(text[:1]), jnp.asarray(has[:1]))

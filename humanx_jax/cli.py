@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--json", default=None)
+    p.add_argument("--random-tracker", dest="random_tracker", action="store_true",
+                   help="time with a randomly initialised tracker of the config's size "
+                        "(no checkpoint needed; timing only)")
     p.set_defaults(func=_lazy("humanx_jax.bench_step:cmd_bench_step"))
 
     # humanx train ...
@@ -147,6 +150,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", default=None, help="write every number as JSON")
     p.add_argument("--report", default=None, help="write DIR/results.md")
     p.set_defaults(func=_lazy("eval.sweep:cmd_eval"))
+    esub = p.add_subparsers(dest="eval_command", required=False, metavar="{table}",
+                            help="optional sub-command (none: evaluate one planner)")
+    t = esub.add_parser("table", help="the paper's comparison/ablation table from a config: "
+                        "train every row, evaluate, write markdown/JSON/plots (resumable)")
+    t.add_argument("--config", required=True, help="table config, e.g. configs/eval/table.yaml")
+    t.add_argument("--out", default=None, help="output folder (default: the config's out_dir)")
+    t.add_argument("--resume", action="store_true",
+                   help="continue a run in --out: finished trainings and evaluations are reused")
+    t.add_argument("--iterations", type=int, default=None,
+                   help="training iterations per row (overrides the config's budget)")
+    t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="config override for every row, after the table's own (repeatable)")
+    t.add_argument("--optional", action="store_true", help="also run the rows marked optional")
+    t.add_argument("--report", default=None,
+                   help="also write a docs-ready report (markdown, plots, videos) to DIR")
+    t.add_argument("--quiet", action="store_true", help="no progress bars")
+    t.set_defaults(func=_lazy("eval.table:cmd_eval_table"))
 
     # humanx react
     p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
@@ -163,6 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reactor from the MJX simulation (default: on when a tracker is present)")
     p.add_argument("--no-physics", dest="physics", action="store_false")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
+    p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
+                   help="physics: frames between plans (default 10)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
     # humanx serve
@@ -180,6 +202,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--replan-every", type=int, default=10, help="frames between plans")
+    p.add_argument("--physics", dest="physics", action="store_true", default=None,
+                   help="reactor from the MJX tracker (default: on when a tracker is present)")
+    p.add_argument("--no-physics", dest="physics", action="store_false")
+    p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
     # humanx demo

@@ -117,9 +117,34 @@ class TrackerConfig:
     total_steps: int = 50_000_000     # env steps over the whole run (all chunks)
     epoch_steps: int = 2_000_000      # env steps between checkpoints / log lines (rounded)
     eval_envs: int = 256
+    deterministic_eval: bool = True   # held-out evaluation with the policy's mean action
     devices: int = 0                  # local devices for PPO (0: all of them)
     seed: int = 0
     out_dir: str = "runs/tracker"
+
+
+BASELINE_KINDS = ("planner", "camdm", "interformer")
+
+
+@dataclasses.dataclass(frozen=True)
+class BaselineConfig:
+    """Which model a config trains: the planner or one of the results table's baselines.
+
+    ``kind``: ``planner`` (the interaction diffusion planner, ``train/planner.py``), ``camdm``
+    (CAMDM-style auto-regressive diffusion of the reactor alone, both people's history as the
+    condition, no interaction loss) or ``interformer`` (InterFormer-style deterministic
+    transformer regressor, MSE). Baselines (``humanx_jax/baselines.py``, ``train/baselines.py``)
+    reuse the other sections: ``denoiser`` (sizes), ``diffusion`` (camdm), ``loss.foot`` /
+    ``loss.prefix`` (camdm, reactor terms only), ``representation`` and ``planner_train``
+    (batch, lr, warmup, EMA, logging; they train ``sum(phase_steps)`` iterations on
+    ground-truth history). Ablations are plain overrides of those sections.
+    """
+
+    kind: str = "planner"
+
+    def __post_init__(self):
+        if self.kind not in BASELINE_KINDS:
+            raise ValueError(f"baseline.kind {self.kind!r} is not one of {list(BASELINE_KINDS)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +158,7 @@ class Config:
     planner_train: PlannerTrainConfig = PlannerTrainConfig()
     text: TextConfig = TextConfig()
     tracker: TrackerConfig = TrackerConfig()
+    baseline: BaselineConfig = BaselineConfig()
 
 
 def _build(cls, values: dict[str, Any], where: str):
