@@ -291,7 +291,10 @@ def cmd_serve(args):
     source = make_source(args.actor, getattr(args, "fps", None))
     prompt = args.text if args.text is not None else getattr(source, "text", None)
     online, _ = load_online_planner(args.checkpoint, args.seed)
-    live = LiveLoop(online, source, prompt=prompt,
+    from humanx_jax.live.physics import stepper_for
+
+    stepper = stepper_for(getattr(args, "physics", None), getattr(args, "tracker", None))
+    live = LiveLoop(online, source, stepper=stepper, prompt=prompt,
                     config=LoopConfig(replan_every=args.replan_every))
     print("compiling the planner (once, ~10 s) ...", flush=True)
     t0 = time.time()
