@@ -516,7 +516,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     bar = tqdm(total=total, initial=start_step, disable=not progress, desc="planner",
                unit="it", dynamic_ncols=True, mininterval=2.0)
     meter = ThroughputMeter()
-    batch_arrays = None
+    batch_arrays = in_flight = None
     try:
         it = start_step
         while it < total and not stop["flag"]:
@@ -535,6 +535,11 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
             else:
                 train_state, m = group_step(train_state, stats, *batch_arrays, sk, rollout=rollout)
                 prev, it = it, it + n_win  # the step adds n_win; no device sync per group
+                # At most two groups in flight: the host builds the next batch while the
+                # devices run this one, and queued inputs cannot pile up on the devices.
+                if in_flight is not None:
+                    jax.block_until_ready(in_flight)
+            in_flight = m
             bar.update(it - prev)
             if it // tc.log_every != prev // tc.log_every or it >= total:
                 m = {k_: float(v) for k_, v in m.items()}
