@@ -17,19 +17,23 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    tracking reference (:func:`reference_from_plan`): forward kinematics with the humanoid's own
    bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest toe put on
    the floor as ``envs.motion_lib`` does for clips, velocities by forward finite differences
-   inside the plan -- so the reference is what the tracker was trained on.
+   inside the plan -- so the reference is what the tracker was trained on. Plan i samples its
+   noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s window i, so the kinematic mode
+   with ``replan_every = k`` is Algorithm 1 exactly); a non-finite plan is replaced by holding
+   the current target (``plan_bad``).
 2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
    frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
    reactor stands ``WARMUP_DISTANCE`` in front of the first actor frame, facing it
    (``planner.online.warmup_pose``, here in JAX) and the tracker holds that pose.
-3. **Physics** (``physics=True``; :meth:`TrackerPhysics.track`, shared with the live
+3. **Physics** (``use_physics=True``; :meth:`TrackerPhysics.track`, shared with the live
    ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
    predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
    frame n-1 (as in training, where the observation pairs the humanoid with the actor of its own
    frame); deterministic policy action; ``ctrl = hinge_targets(ref[n]) + action_scale *
    clip(action)``; ``SUBSTEPS`` MJX steps (``lax.fori_loop``). The simulated joints are the
-   reactor of frame n. ``physics=False``: the reactor is the kinematic plan frame (the same
-   code path without the tracker; for evaluation against the physics rows).
+   reactor of frame n (in warm-up the humanoid's own standing pose, pelvis at
+   ``humanoid.standing_root_height``). ``use_physics=False``: the reactor is the kinematic plan
+   frame (the same code path without the tracker; for evaluation against the physics rows).
 4. **Failure** (physics): non-finite qpos/qvel, the pelvis more than ``fall_drop`` (0.4 m x
    scale) below the reference's, or the mean joint distance to the reference above
    ``fail_distance`` (0.5 m, PHC's evaluation rule) resets the humanoid to the standing pose at
@@ -44,10 +48,16 @@ plan start are the same for every interaction, so they stay unbatched inside the
 replan ``lax.cond`` stays a real branch (a batched predicate would turn it into a select that
 runs the planner on every frame). Use it from eval/ like this::
 
-    from humanx_jax.interaction import load_system
-    system, params, embed = load_system(planner_dir, tracker_dir, replan_every=10)
+    planner, p_params, stats, _ = train.planner.load_planner(planner_dir)
+    tracker = humanx_jax.policy.load_tracker(tracker_dir)
+    system = InteractionSystem(planner, tracker_physics(tracker), replan_every=10)
+    params = system.params(p_params, stats, tracker.params)
     out = system.rollout_jit(params, actor (B, T, 22, 3), text (B, E), has_text (B,), rng)
     out["reactor"]  # (B, T, 22, 3) simulated reactor; out["plan"] the kinematic plan frames
+
+(``humanx_jax.react.load_interaction`` does the loading, shipped checkpoints by default, and
+returns the prompt embedder too.) ``use_physics=False`` gives the kinematic rows from the same
+code.
 
 Shapes: h = ``planner.h`` (20), k = ``planner.k`` (40), E = the text embedding size.
 """
@@ -56,7 +66,6 @@ from __future__ import annotations
 
 import dataclasses
 from functools import cached_property
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -96,7 +105,8 @@ def standing_reference(xy, yaw, scale: float) -> ML.Frame:
     pos, glob = S.forward_kinematics(q, root, S.rest_offsets(scale))
     z3 = jnp.zeros((NJ, 3), jnp.float32)
     return ML.Frame(joints=pos, local_quats=q, global_quats=R.quat_normalize(glob),
-                    joint_vel=z3, joint_angvel=z3, root_vel=jnp.zeros(3), root_angvel_local=jnp.zeros(3),
+                    joint_vel=z3, joint_angvel=z3, root_vel=jnp.zeros(3),
+                    root_angvel_local=jnp.zeros(3),
                     hinge_vel=jnp.zeros(H.NUM_HINGES), actor=z3, pred_actor=z3,
                     present=jnp.asarray(True))
 
@@ -124,7 +134,8 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
     pos, glob = S.forward_kinematics(rot, root, S.rest_offsets(scale))
     if floor:
         low = jnp.min(pos[:, list(_TOES), 2], axis=-1)
-        shift = jnp.clip(jnp.percentile(low, 10.0), -FLOOR_SHIFT_MAX * scale, FLOOR_SHIFT_MAX * scale)
+        lim = FLOOR_SHIFT_MAX * scale
+        shift = jnp.clip(jnp.percentile(low, 10.0), -lim, lim)
         pos = pos - jnp.array([0.0, 0.0, 1.0]) * shift
     glob = R.quat_normalize(glob)
     nxt = lambda x: jnp.concatenate([x[1:], x[-1:]], 0)  # noqa: E731
@@ -290,7 +301,8 @@ class InteractionSystem:
     planner: the Planner (h, k, denoiser); physics: TrackerPhysics, or None for a kinematic-only
     system; replan_every: frames between plan starts; use_physics: False runs the kinematic path
     (output = plan frame) even when ``physics`` is given; scale: body scale of the reactor
-    (default: the tracker's); compiler_options: passed to ``jax.jit`` of the jitted entry points
+    (default: the tracker's); guidance: classifier-free guidance weight (default: the planner
+    config's); compiler_options: passed to ``jax.jit`` of the jitted entry points
     (e.g. ``{"xla_backend_optimization_level": "0"}`` for quicker compiles in tests).
     """
 
@@ -370,7 +382,8 @@ class InteractionSystem:
                                          s.actor_hist[None], text[None], has_text[None], key,
                                          guidance=self.guidance)
         reactor, actor, rot = out["reactor"][0], out["actor"][0], out["reactor_rot"][0]
-        ok = jnp.all(jnp.isfinite(reactor)) & jnp.all(jnp.isfinite(rot)) & jnp.all(jnp.isfinite(actor))
+        ok = (jnp.all(jnp.isfinite(reactor)) & jnp.all(jnp.isfinite(rot))
+              & jnp.all(jnp.isfinite(actor)))
         ref = reference_from_plan(jnp.where(ok, reactor, 0.0), jnp.where(ok, rot, 1.0),
                                   self.body_scale)
         k = self.k
@@ -378,7 +391,8 @@ class InteractionSystem:
                       _index(s.plan_ref, jnp.clip(s.t - s.plan_start, 0, k - 1)), s.warm_ref)
         zero = jnp.zeros_like
         cur = cur.replace(joint_vel=zero(cur.joint_vel), joint_angvel=zero(cur.joint_angvel),
-                          root_vel=zero(cur.root_vel), root_angvel_local=zero(cur.root_angvel_local),
+                          root_vel=zero(cur.root_vel),
+                          root_angvel_local=zero(cur.root_angvel_local),
                           hinge_vel=zero(cur.hinge_vel))
         rep = lambda x: jnp.broadcast_to(x, (k,) + x.shape)  # noqa: E731
         hold = (rep(s.reactor_hist[-1]), rep(s.actor_hist[-1]), jax.tree_util.tree_map(rep, cur))
@@ -398,8 +412,8 @@ class InteractionSystem:
         or the plan frame when physics is off), plan (22, 3) the kinematic plan frame (the
         planner's joints; the warm-up pose before the first plan), target (22, 3) the tracking
         reference joints, pred_actor (22, 3), qpos (70,) (physics; zeros otherwise),
-        replanned, plan_bad, warmup, reset, actor_bad, plan_exhausted () bool, plan_age () int32 (frames
-        since the plan's frame 0), events () int32 (resets so far), error () m (mean joint
+        replanned, plan_bad, warmup, reset, actor_bad, plan_exhausted () bool, plan_age ()
+        int32 (frames since the plan's frame 0; -1 before the first plan), events () int32 (resets so far), error () m (mean joint
         distance reactor - target).
         """
         object.__setattr__(self, "traces", self.traces + 1)   # counts traces (jit compiles)
@@ -441,7 +455,8 @@ class InteractionSystem:
             reactor_hist=_push(state.reactor_hist, reactor), data=data, last_good=reactor,
             t=n + 1, events=events)
         out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
-                   qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad, warmup=~has_plan,
+                   qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad,
+                   warmup=~has_plan,
                    reset=reset, actor_bad=~actor_ok, plan_exhausted=has_plan & (age >= self.k),
                    plan_age=jnp.where(has_plan, age, -1).astype(jnp.int32), events=events,
                    error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)))
@@ -531,35 +546,3 @@ def tracker_physics(tracker, **kw) -> TrackerPhysics:
         raise ValueError(f"tracker checkpoint: action size {tracker.meta.get('action_size')} "
                          f"!= the humanoid's {H.NUM_ACTUATORS}")
     return TrackerPhysics(tracker.networks, cfg, **kw)
-
-
-def load_system(planner_path=None, tracker_path=None, replan_every: int = 10,
-                physics: bool = True, compiler_options=None, guidance=None):
-    """(InteractionSystem, params, embed) from checkpoint folders.
-
-    planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
-    checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
-    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
-    """
-    from humanx_jax.policy import load_tracker
-    from humanx_jax.react import default_planner_path, default_tracker_path
-    from humanx_jax.text import TextEncoder
-    from train.planner import load_planner
-
-    path = Path(planner_path) if planner_path else default_planner_path()
-    planner, p_params, stats, _ = load_planner(path)
-    tracker = None
-    if physics or tracker_path:
-        tpath = Path(tracker_path) if tracker_path else default_tracker_path()
-        if not tpath.exists():
-            raise FileNotFoundError(f"no tracker checkpoint at {tpath}")
-        tracker = load_tracker(tpath)
-    phys = tracker_physics(tracker) if tracker is not None else None
-    system = InteractionSystem(planner, phys, replan_every=int(replan_every),
-                               use_physics=bool(physics), compiler_options=compiler_options,
-                               guidance=guidance)
-    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
-    if enc.dim != system.text_dim:
-        raise ValueError(f"text encoder dim {enc.dim} != the planner's {system.text_dim}")
-    params = system.params(p_params, stats, None if tracker is None else tracker.params)
-    return system, params, enc.embed

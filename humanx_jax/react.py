@@ -60,6 +60,38 @@ def use_physics(physics: bool | None, tracker) -> tuple[bool, Path | None]:
     return bool(physics), path if present else None
 
 
+def load_interaction(planner_path=None, tracker_path=None, replan_every: int = 10,
+                     physics: bool = True, compiler_options=None, guidance=None):
+    """(InteractionSystem, params, embed) from checkpoint folders (humanx_jax/interaction.py).
+
+    planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
+    checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
+    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
+    """
+    from humanx_jax.interaction import InteractionSystem, tracker_physics
+    from humanx_jax.policy import load_tracker
+    from humanx_jax.text import TextEncoder
+    from train.planner import load_planner
+
+    path = Path(planner_path) if planner_path else default_planner_path()
+    planner, p_params, stats, _ = load_planner(path)
+    tracker = None
+    if physics or tracker_path:
+        tpath = Path(tracker_path) if tracker_path else default_tracker_path()
+        if not tpath.exists():
+            raise FileNotFoundError(f"no tracker checkpoint at {tpath}")
+        tracker = load_tracker(tpath)
+    phys = tracker_physics(tracker) if tracker is not None else None
+    system = InteractionSystem(planner, phys, replan_every=int(replan_every),
+                               use_physics=bool(physics), compiler_options=compiler_options,
+                               guidance=guidance)
+    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
+    if enc.dim != system.text_dim:
+        raise ValueError(f"text encoder dim {enc.dim} != the planner's {system.text_dim}")
+    params = system.params(p_params, stats, None if tracker is None else tracker.params)
+    return system, params, enc.embed
+
+
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,
                   seed: int = 0) -> dict:
     """Run the jit-compiled interaction (planner + tracker + MJX) over an actor sequence.
@@ -73,15 +105,14 @@ def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEF
     import jax.numpy as jnp
 
     from envs import humanoid as H
-    from humanx_jax.interaction import load_system
 
     actor = np.asarray(actor, np.float32)
     if actor.ndim != 3 or actor.shape[1:] != (22, 3):
         raise ValueError(f"actor must be (T, 22, 3), got {actor.shape}")
     if not np.isfinite(actor).all():
         raise ValueError("actor motion contains NaN or infinite values")
-    system, params, embed = load_system(checkpoint, tracker, replan_every=replan_every,
-                                        physics=True)
+    system, params, embed = load_interaction(checkpoint, tracker, replan_every=replan_every,
+                                             physics=True)
     if actor.shape[0] < system.h + 1:
         raise ValueError(f"actor has {actor.shape[0]} frames; the planner needs at least "
                          f"{system.h + 1}")
@@ -227,7 +258,8 @@ def _react_physics_cmd(args, name, joints, tracker):
         print(f"wrote {args.video} (MuJoCo; actor blue, reactor red)")
     sim = metrics["simulated"]
     print(json.dumps({"frames": metrics["frames"], "physics_events": metrics["physics_events"],
-                      "tracking_error_vs_plan_mm": round(metrics["tracking_error_vs_plan_mm"]["mean"], 1),
+                      "tracking_error_vs_plan_mm":
+                          round(metrics["tracking_error_vs_plan_mm"]["mean"], 1),
                       "penetration_mm": round(sim["penetration_mm"], 2),
                       "floating_mm": round(sim["floating_mm"], 2),
                       "skating_mm": round(sim["skating_mm"], 2),
@@ -265,7 +297,8 @@ def cmd_demo(args):
         online, meta = load_online_planner(args.checkpoint, args.seed)
         res = online.react(clip.actor.joints, prompt, progress=True)
         reactor = Motion(res["reactor"], rotations=res["reactor_rot"], name="reactor")
-        how = f"planned {len(res['plan_starts'])} windows (kinematic; no tracker at {DEFAULT_TRACKER})"
+        how = (f"planned {len(res['plan_starts'])} windows (kinematic; no tracker at "
+               f"{DEFAULT_TRACKER})")
     seconds = time.time() - t0
     inter = Interaction(clip.actor, reactor, text=text, name=f"demo_{args.kind}")
     save_npz(out / "demo.npz", inter)

@@ -62,7 +62,8 @@ def reference_from_target(target, prev_joints, prev_glob, floor, first, scale: f
     pos = pos - jnp.array([0.0, 0.0, 1.0]) * shift
     fps = ML.FPS
     vel = jnp.where(first, 0.0, (pos - prev_joints) * fps)
-    ang = jnp.where(first, 0.0, R.quat_to_axis_angle(R.quat_mul(glob, R.quat_conj(prev_glob))) * fps)
+    dq = R.quat_mul(glob, R.quat_conj(prev_glob))
+    ang = jnp.where(first, 0.0, R.quat_to_axis_angle(dq) * fps)
     z3 = jnp.zeros_like(pos)
     ref = ML.Frame(joints=pos, local_quats=rot, global_quats=glob, joint_vel=vel,
                    joint_angvel=ang, root_vel=vel[0], root_angvel_local=jnp.zeros(3),
