@@ -26,7 +26,7 @@ from eval import metrics as M
 
 
 def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed: int = 0,
-                mismatch: bool = False):
+                mismatch: bool = False, runner=None, return_runner: bool = False):
     """Roll the tracker out on every clip of ``lib`` from frame 0.
 
     tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips);
@@ -35,6 +35,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     Returns numpy arrays: sim (C, T, 22, 3) simulated joints, ref (C, T, 22, 3) reference,
     actor (C, T, 22, 3), valid (C, T) bool (frame inside the clip and before a failure),
     failed (C,) bool, lengths (C,) int, present (C,) bool; T = the longest clip (or max_frames).
+    runner / return_runner: reuse the compiled rollout of an earlier call on the same library and
+    settings with another tracker of the same architecture (returns ``(rollout, runner)``).
     """
     from envs import motion_lib as ML
     from envs import tracking as TR
@@ -48,7 +50,6 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     C = lib.num_clips
     clips = jnp.arange(C, dtype=jnp.int32)
 
-    @jax.jit
     def run(params, key):
         keys = jax.random.split(key, C)
         s0 = jax.vmap(env.reset_to)(keys, clips, jnp.zeros(C, jnp.int32))
@@ -72,10 +73,12 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
         return (cat(sim0, sim), cat(fr0.joints, ref), cat(fr0.actor, actor),
                 cat(jnp.ones(C, bool), valid), ~alive)
 
-    sim, ref, actor, valid, failed = jax.device_get(run(tracker.params, jax.random.PRNGKey(seed)))
-    return dict(sim=np.asarray(sim), ref=np.asarray(ref), actor=np.asarray(actor),
+    runner = runner or jax.jit(run)
+    sim, ref, actor, valid, failed = jax.device_get(runner(tracker.params, jax.random.PRNGKey(seed)))
+    out = dict(sim=np.asarray(sim), ref=np.asarray(ref), actor=np.asarray(actor),
                 valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
                 present=np.asarray(lib.present), names=list(lib.names))
+    return (out, runner) if return_runner else out
 
 
 def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
@@ -141,21 +144,28 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
     return out
 
 
-def evaluate(tracker, sets: dict, max_frames: int | None = None, iv_every: int = 5) -> dict:
-    """tracking_metrics of ``tracker`` on each named set of :func:`evaluation_sets`."""
+def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5) -> dict:
+    """tracking_metrics of each named tracker on each named set of :func:`evaluation_sets`.
+    Trackers of one architecture share a compile per set (the reward, the only place the
+    actor-aware flag acts, is not used here)."""
     from envs import tracking as TR
 
-    res = {}
-    for name, (lib, opts) in sets.items():
-        ecfg = TR.EnvConfig(**tracker.env_config)
-        t0 = time.time()
-        roll = track_clips(tracker, lib, ecfg, max_frames, mismatch=bool(opts.get("mismatch")))
-        res[name] = dict(tracking_metrics(roll, iv_every), seconds=round(time.time() - t0, 1))
+    res = {name: {} for name in trackers}
+    for set_name, (lib, opts) in sets.items():
+        runner = None
+        for name, tracker in trackers.items():
+            ecfg = TR.EnvConfig(**{**tracker.env_config, "actor_aware": False})
+            t0 = time.time()
+            roll, runner = track_clips(tracker, lib, ecfg, max_frames,
+                                       mismatch=bool(opts.get("mismatch")), runner=runner,
+                                       return_runner=True)
+            res[name][set_name] = dict(tracking_metrics(roll, iv_every),
+                                       seconds=round(time.time() - t0, 1))
     return res
 
 
 def main(argv=None) -> int:
-    """``python -m eval.tracking TRACKER [--config C] [--set k=v] [--json OUT]``."""
+    """``python -m eval.tracking [NAME=]TRACKER ... [--config C] [--set k=v] [--json OUT]``."""
     import argparse
     import json
 
@@ -163,24 +173,30 @@ def main(argv=None) -> int:
     from humanx_jax.policy import load_tracker
 
     ap = argparse.ArgumentParser(prog="python -m eval.tracking", description=__doc__.splitlines()[0])
-    ap.add_argument("tracker", help="tracker checkpoint folder")
+    ap.add_argument("trackers", nargs="+", help="tracker checkpoint folders (NAME=PATH or PATH)")
     ap.add_argument("--config", default="default")
     ap.add_argument("--set", action="append", default=[])
     ap.add_argument("--max-frames", dest="max_frames", type=int, default=None)
     ap.add_argument("--test-clips", dest="test_clips", type=int, default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    tracker = load_tracker(args.tracker)
+    trackers = {}
+    for item in args.trackers:
+        name, _, path = item.rpartition("=")
+        trackers[name or Path(path).parent.name or path] = load_tracker(path)
+    first = next(iter(trackers.values()))
     cfg = load_config(args.config, args.set)
-    sets = evaluation_sets(cfg, float(tracker.env_config.get("scale", 1.0)), args.test_clips)
-    res = evaluate(tracker, sets, args.max_frames)
-    res["tracker"] = dict(path=str(args.tracker), env_steps=tracker.meta.get("env_steps"),
-                          actor_aware=tracker.env_config.get("actor_aware"))
-    for name, r in res.items():
-        if name != "tracker":
-            print(f"{name:26s} success {r['success_rate']:.3f}  MPJPE {r['mpjpe_g']:.1f} mm "
-                  f"(local {r['mpjpe_l']:.1f})  IV {r.get('iv_cm3', float('nan')):.1f} cm3  "
-                  f"[{r['clips']} clips, {r['seconds']} s]")
+    sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
+    res = evaluate(trackers, sets, args.max_frames)
+    for name, tr in trackers.items():
+        res[name]["tracker"] = dict(env_steps=tr.meta.get("env_steps"),
+                                    actor_aware=tr.env_config.get("actor_aware"))
+        for set_name, r in res[name].items():
+            if set_name != "tracker":
+                print(f"{name:10s} {set_name:24s} success {r['success_rate']:.3f}  MPJPE "
+                      f"{r['mpjpe_g']:.1f} mm (local {r['mpjpe_l']:.1f}, all clips "
+                      f"{r['mpjpe_g_all']:.1f})  IV {r.get('iv_cm3', float('nan')):.1f} cm3  "
+                      f"[{r['clips']} clips, {r['seconds']} s]", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))
     return 0

@@ -116,7 +116,7 @@ class TrackerConfig:
     normalize_observations: bool = True
     total_steps: int = 50_000_000     # env steps over the whole run (all chunks)
     epoch_steps: int = 2_000_000      # env steps between checkpoints / log lines (rounded)
-    eval_envs: int = 256
+    eval_envs: int = 256             # held-out evaluation envs per epoch (0: no evaluation)
     deterministic_eval: bool = True   # held-out evaluation with the policy's mean action
     devices: int = 0                  # local devices for PPO (0: all of them)
     seed: int = 0

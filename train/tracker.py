@@ -161,7 +161,7 @@ def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
                 clipping_epsilon=tc.clipping_epsilon, reward_scaling=tc.reward_scaling,
                 max_grad_norm=tc.max_grad_norm, normalize_observations=tc.normalize_observations,
                 max_devices_per_host=tc.devices or None, deterministic_eval=tc.deterministic_eval,
-                num_eval_envs=tc.eval_envs,
+                num_eval_envs=max(tc.eval_envs, 1), run_evals=tc.eval_envs > 0,
                 network_factory=P.network_factory(tc.policy_hidden, tc.value_hidden))
 
 
@@ -254,6 +254,10 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
 
     ecfg = env_config(cfg)
     train_lib, held_lib, info = libraries or build_libraries(cfg, ecfg.scale)
+    if progress:
+        print(f"tracker: {train_lib.num_clips} training clips ({train_lib.num_frames} frames), "
+              f"{held_lib.num_clips} held out; {jax.local_device_count()} device(s); "
+              f"libraries ready after {time.time() - t_start:.0f} s", flush=True)
     env = TrackingEnv(train_lib, ecfg)
     eval_env = TrackingEnv(held_lib, dataclasses.replace(ecfg, eval_mode=True, mismatch_prob=0.0))
     per_step = steps_per_epoch(tc)
