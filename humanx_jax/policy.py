@@ -26,19 +26,27 @@ from humanx_jax import checkpoint as ckpt
 
 
 def make_networks(obs_size: int, action_size: int, policy_hidden=(512, 256, 128),
-                  value_hidden=(512, 256, 128), normalize: bool = True):
-    """Brax PPO networks for the tracker. -> ``ppo_networks.PPONetworks``."""
+                  value_hidden=(512, 256, 128), normalize: bool = True,
+                  distribution: str = "tanh_normal", init_noise_std: float = 1.0):
+    """Brax PPO networks for the tracker. -> ``ppo_networks.PPONetworks``.
+
+    distribution: ``tanh_normal`` (Brax's default: the network outputs mean and std) or
+    ``normal`` (a learned per-action std starting at ``init_noise_std``, as PHC's small fixed
+    std; the env clips actions to [-1, 1])."""
     pre = running_statistics.normalize if normalize else (lambda x, _: x)
-    return ppo_networks.make_ppo_networks(
-        obs_size, action_size, preprocess_observations_fn=pre,
-        policy_hidden_layer_sizes=tuple(policy_hidden), value_hidden_layer_sizes=tuple(value_hidden))
+    return network_factory(policy_hidden, value_hidden, distribution, init_noise_std)(
+        obs_size, action_size, preprocess_observations_fn=pre)
 
 
-def network_factory(policy_hidden, value_hidden):
+def network_factory(policy_hidden, value_hidden, distribution: str = "tanh_normal",
+                    init_noise_std: float = 1.0):
     """``network_factory`` argument for ``brax.training.agents.ppo.train``."""
+    if distribution not in ("tanh_normal", "normal"):
+        raise ValueError(f"tracker distribution {distribution!r}: expected tanh_normal or normal")
     return functools.partial(ppo_networks.make_ppo_networks,
                              policy_hidden_layer_sizes=tuple(policy_hidden),
-                             value_hidden_layer_sizes=tuple(value_hidden))
+                             value_hidden_layer_sizes=tuple(value_hidden),
+                             distribution_type=distribution, init_noise_std=float(init_noise_std))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -106,7 +114,9 @@ def load_tracker(directory, step: int | None = None) -> Tracker:
     if meta.get("kind") != "tracker":
         raise ckpt.CheckpointError(f"{directory}: not a tracker checkpoint (kind={meta.get('kind')})")
     nets = make_networks(int(meta["obs_size"]), int(meta["action_size"]), meta["policy_hidden"],
-                         meta["value_hidden"], bool(meta.get("normalize", True)))
+                         meta["value_hidden"], bool(meta.get("normalize", True)),
+                         meta.get("distribution", "tanh_normal"),
+                         float(meta.get("init_noise_std", 1.0)))
     fresh = init_params(nets, int(meta["obs_size"]), jax.random.PRNGKey(0))
     target = {"normalizer": normalizer_to_dict(fresh[0]), "policy": fresh[1], "value": fresh[2]}
     state, meta, _ = ckpt.restore(directory, target=target, step=step)

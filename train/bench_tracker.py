@@ -41,7 +41,8 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
 
     tc = cfg.tracker
     env = TrackingEnv(_bench_libraries(cfg), env_config(cfg))
-    nets = P.make_networks(env.observation_size, env.action_size, tc.policy_hidden, tc.value_hidden)
+    nets = P.make_networks(env.observation_size, env.action_size, tc.policy_hidden, tc.value_hidden,
+                           True, tc.distribution, tc.init_noise_std)
     params = P.init_params(nets, env.observation_size, jax.random.PRNGKey(0))
     rows = []
     for n in envs:

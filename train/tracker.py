@@ -162,7 +162,8 @@ def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
                 max_grad_norm=tc.max_grad_norm, normalize_observations=tc.normalize_observations,
                 max_devices_per_host=tc.devices or None, deterministic_eval=tc.deterministic_eval,
                 num_eval_envs=max(tc.eval_envs, 1), run_evals=tc.eval_envs > 0,
-                network_factory=P.network_factory(tc.policy_hidden, tc.value_hidden))
+                network_factory=P.network_factory(tc.policy_hidden, tc.value_hidden,
+                                                  tc.distribution, tc.init_noise_std))
 
 
 def steps_per_epoch(tc: TrackerConfig) -> int:
@@ -268,7 +269,9 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     metrics_file = out / "metrics.jsonl"
     meta_base = dict(obs_size=OBS_SIZE, action_size=H.NUM_ACTUATORS,
                      policy_hidden=list(tc.policy_hidden), value_hidden=list(tc.value_hidden),
-                     normalize=bool(tc.normalize_observations), env=dataclasses.asdict(ecfg),
+                     normalize=bool(tc.normalize_observations), distribution=tc.distribution,
+                     init_noise_std=tc.init_noise_std,
+                     env=dataclasses.asdict(ecfg),
                      config=to_dict(cfg), libraries=info)
 
     bar = tqdm(total=int(tc.total_steps), initial=done_steps, unit="step", unit_scale=True,
