@@ -145,7 +145,7 @@ def write_report(table_dir, report_dir, command: str | None = None, videos: bool
             lines.append(f"| {n} | `{i['model_dir']}` | {i.get('train_seconds', 0):.0f} | "
                          f"{i.get('eval_seconds', 0):.0f} |")
         else:
-            lines.append(f"| {n} | skipped | - | - |")
+            lines.append(f"| {n} | {i['status']} | - | - |")
     lines += ["", "(Rows that share a model folder share one training; its time is listed on "
               "each of them and counted once in the total.)", "",
               "## Table", "", markdown_table(result), ""]

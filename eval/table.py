@@ -306,6 +306,11 @@ def physics_react_fn(row: RowSpec, model, params, stats, actor, text, has_text):
 # ----------------------------------------------------------------------------- running
 
 
+class TableExistsError(FileExistsError, ValueError):
+    """The output folder already holds a table run (and --resume was not given). A ValueError
+    too, so the CLI prints it as one line."""
+
+
 class _Log:
     def __init__(self, path: Path, echo):
         self.path, self.echo = path, echo
@@ -333,8 +338,14 @@ def _write_json(path: Path, obj):
     atomic_write(path, lambda tmp: Path(tmp).write_text(json.dumps(obj, indent=1, default=str)))
 
 
-def _train(cfg: Config, mdir: Path, key: str, row: RowSpec, log, progress: bool) -> dict:
-    """Train the row's model into ``mdir`` unless done; returns done.json's contents."""
+class _OutOfTime(Exception):
+    """The table's --max-seconds ran out (training was checkpointed)."""
+
+
+def _train(cfg: Config, mdir: Path, key: str, row: RowSpec, log, progress: bool,
+           deadline: float | None = None) -> dict:
+    """Train the row's model into ``mdir`` unless done; returns done.json's contents. With a
+    ``deadline`` (time.time()), training stops with a checkpoint when it passes (_OutOfTime)."""
     from humanx_jax import checkpoint as ckpt
 
     done = _read_json(mdir / "done.json")
@@ -351,9 +362,13 @@ def _train(cfg: Config, mdir: Path, key: str, row: RowSpec, log, progress: bool)
         from train.planner import train_planner as fit
     else:
         from train.baselines import train_baseline as fit
-    summary = fit(cfg, mdir, None, resume=resume, progress=progress)
+    budget = None if deadline is None else max(1.0, deadline - time.time())
+    summary = fit(cfg, mdir, None, resume=resume, max_seconds=budget, progress=progress)
     spent += summary["seconds"]
     _write_json(mdir / "time.json", {"seconds": spent})
+    if not summary["finished"] and deadline is not None and time.time() >= deadline:
+        log("paused", row=row.name, step=summary["step"], total=summary["total"])
+        raise _OutOfTime(row.name)
     if not summary["finished"]:
         raise KeyboardInterrupt(f"training of {row.name!r} stopped at {summary['step']}/"
                                 f"{summary['total']}; rerun with --resume to continue")
@@ -428,6 +443,13 @@ class _Inputs:
         return Path(e) if e else ASSETS / "evaluator"
 
     @property
+    def evaluator_name(self) -> str:
+        """The evaluator folder as written in reports (relative to the repository if inside)."""
+        p = self.evaluator_dir.resolve()
+        root = Path(__file__).resolve().parents[1]
+        return str(p.relative_to(root)) if p.is_relative_to(root) else str(p)
+
+    @property
     def ev(self):
         if self._ev is None:
             from eval.evaluator import Evaluator
@@ -451,19 +473,39 @@ class _Inputs:
         return self._gt_cd
 
 
+def _row_signature(row: RowSpec, key: str, step: int, eval_sig: dict) -> str:
+    return _hash({"model": key, "step": step, "text": row.text, "physics": row.physics,
+                  "tracker": row.tracker, "replan_every": row.replan_every if row.physics else None,
+                  "eval": eval_sig, "v": TABLE_VERSION})
+
+
+def _finished(rows_dir: Path, row: RowSpec, cfg: Config, key: str, mdir: Path,
+              eval_sig: dict) -> bool:
+    """Whether a row needs no work: trained and evaluated with the current signature."""
+    done = _read_json(mdir / "done.json")
+    if not (done and done.get("key") == key and done.get("finished")):
+        return False
+    res = _read_json(rows_dir / f"{slug(row.name)}.json")
+    return bool(res) and res.get("signature") == _row_signature(row, key, done["step"], eval_sig)
+
+
 def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: bool = True,
-              echo: bool = True, command: str | None = None) -> dict:
+              echo: bool = True, command: str | None = None,
+              max_seconds: float | None = None) -> dict:
     """Train and evaluate every row of ``spec`` (see the module docstring). ``command``: the
-    command line to record. Returns the result dict that is also written to
-    ``OUT/table.json``."""
+    command line to record. ``max_seconds``: stop starting new work after this long (a running
+    training stops with a checkpoint); unfinished rows are marked ``pending`` and a later
+    ``resume=True`` run continues them. Returns the result dict that is also written to
+    ``OUT/table.json`` (``complete`` says whether every row ran)."""
     import jax
 
     from eval import sweep
 
     t_start = time.time()
+    deadline = None if max_seconds is None else t_start + float(max_seconds)
     out = Path(out_dir or spec.out_dir)
     if not resume and ((out / "rows").exists() or (out / "models").exists()):
-        raise FileExistsError(f"{out} already holds a table run: pass --resume to continue it "
+        raise TableExistsError(f"{out} already holds a table run: pass --resume to continue it "
                               f"or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
     log = _Log(out / "log.jsonl", echo)
@@ -501,6 +543,7 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
     # --- the rows
     info, metrics = {}, {"ground truth": gt["metrics"]}
     shared_models = {}
+    out_of_time = False
     for row in rows:
         cfg = cfgs[row.name]
         key = model_key(cfg)
@@ -516,20 +559,35 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
                 metrics[row.name] = None
                 log("skip", row=row.name, reason=reason)
                 continue
+        out_of_time = out_of_time or (deadline is not None and time.time() >= deadline)
+        if out_of_time and not _finished(rows_dir, row, cfg, key, mdir, eval_sig):
+            item.update(status="pending", note="not run yet (--max-seconds); rerun with --resume")
+            metrics[row.name] = None
+            continue
         done = _read_json(mdir / "done.json")
         if not (done and done.get("key") == key and done.get("finished")):
             inputs.texts(training=True)   # every prompt in the shared cache before training
-        done = _train(cfg, mdir, key, row, log, progress)
+        try:
+            done = _train(cfg, mdir, key, row, log, progress, deadline)
+        except _OutOfTime:
+            out_of_time = True
+            item.update(status="pending", note="training paused (--max-seconds); rerun with "
+                        "--resume")
+            metrics[row.name] = None
+            continue
         item["train_seconds"] = done["train_seconds"]
         item["step"] = done["step"]
-        sig = _hash({"model": key, "step": done["step"], "text": row.text,
-                     "physics": row.physics, "tracker": row.tracker,
-                     "replan_every": row.replan_every if row.physics else None,
-                     "eval": eval_sig, "v": TABLE_VERSION})
+        sig = _row_signature(row, key, done["step"], eval_sig)
         rpath = rows_dir / f"{slug(row.name)}.json"
         res = _read_json(rpath)
         if res and res.get("signature") == sig:
             log("skip-eval", row=row.name)
+        elif deadline is not None and time.time() >= deadline:
+            out_of_time = True
+            item.update(status="pending", note="trained, not evaluated yet (--max-seconds); "
+                        "rerun with --resume")
+            metrics[row.name] = None
+            continue
         else:
             t0 = time.time()
             model, params, stats, _ = sweep.load_model(mdir / "checkpoints")
@@ -565,9 +623,10 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
                          "frames": ev_spec.frames, "seeds": ev_spec.seeds,
                          "device": ", ".join(sorted({device} | {i["device"] for i in info.values()
                                                               if "device" in i})),
-                         "jax": jax.__version__, "evaluator": str(inputs.evaluator_dir)},
+                         "jax": jax.__version__, "evaluator": inputs.evaluator_name},
               "train_seconds": train_s, "eval_seconds": eval_s,
               "seconds": time.time() - t_start}
+    result["complete"] = all(i["status"] != "pending" for i in info.values())
     _write_json(out / "table.json", result)
     (out / "table.md").write_text(markdown_table(result) + "\n")
     plot_metrics(result, out / "plots" / "metrics.png")
@@ -651,7 +710,8 @@ def markdown_table(result: dict) -> str:
             cells.append(f"**{s}**" if name in best.get(key, ()) else s)
         lines.append("| " + " | ".join(cells) + " |")
         if row is None:
-            notes.append(f"- {name}: skipped — {info.get(name, {}).get('note', '')}")
+            i = info.get(name, {})
+            notes.append(f"- {name}: {i.get('status', 'skipped')} — {i.get('note', '')}")
     cfg = result.get("config", {})
     lines.append("")
     lines.append(f"{cfg.get('clips')} test interactions x {cfg.get('frames')} frames, "
@@ -756,12 +816,17 @@ def cmd_eval_table(args) -> int:
                        + ([f"--iterations {args.iterations}"] if args.iterations else [])
                        + [f"--set {shlex.quote(x)}" for x in args.set]
                        + (["--optional"] if args.optional else []))
-    result = run_table(spec, out, resume=args.resume, progress=not args.quiet, command=command)
+    result = run_table(spec, out, resume=args.resume, progress=not args.quiet, command=command,
+                       max_seconds=args.max_seconds)
     print(markdown_table(result))
     print(f"table {spec.name}: {len(result['info'])} rows in {result['seconds']:.0f} s on "
           f"{result['config']['device']} (this run; training so far {result['train_seconds']:.0f}"
           f" s, evaluation {result['eval_seconds']:.0f} s); wrote {out}/table.md, table.json, "
           "plots/")
+    if not result["complete"]:
+        pending = [n for n, i in result["info"].items() if i["status"] == "pending"]
+        print(f"incomplete (--max-seconds): {len(pending)} row(s) pending ({', '.join(pending)});"
+              " rerun with --resume to continue")
     if args.report:
         from eval.report import write_report
 

@@ -163,6 +163,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="config override for every row, after the table's own (repeatable)")
     t.add_argument("--optional", action="store_true", help="also run the rows marked optional")
+    t.add_argument("--max-seconds", dest="max_seconds", type=float, default=None,
+                   help="start no new work after this wall time (training stops with a "
+                        "checkpoint); pending rows continue with --resume")
     t.add_argument("--report", default=None,
                    help="also write a docs-ready report (markdown, plots, videos) to DIR")
     t.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -69,9 +69,10 @@ def test_camdm_reads_only_the_reactor_slots(windows):
     x = jnp.pad(zn[:, H:, :B.X_DIM], ((0, 0), (0, 0), (0, B.COND_DIM - B.X_DIM)))
     noise = jax.random.normal(jax.random.PRNGKey(2), x.shape)
     t = jnp.full((4,), 3, jnp.int32)
-    a = model.apply(params, x, hist, t, jnp.asarray(windows["text"]), jnp.ones(4))
-    b = model.apply(params, x.at[..., B.X_DIM:].set(noise[..., B.X_DIM:]), hist, t,
-                    jnp.asarray(windows["text"]), jnp.ones(4))
+    apply = jax.jit(model.apply)
+    a = apply(params, x, hist, t, jnp.asarray(windows["text"]), jnp.ones(4))
+    b = apply(params, x.at[..., B.X_DIM:].set(noise[..., B.X_DIM:]), hist, t,
+              jnp.asarray(windows["text"]), jnp.ones(4))
     np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
     assert float(jnp.abs(a[..., B.X_DIM:]).max()) == 0.0 and float(jnp.abs(a).max()) > 0.0
 
@@ -115,10 +116,10 @@ def test_windows_through_the_sweep(trained, windows, kind):
     _, model, state, _ = trained[kind]
     params, stats = state["params"], windows["stats"]
     T = H + 2 * K + 5           # three windows, the last one cropped
-    r, a = pair_batch(3, T, seed=11)
-    text, has = windows["text"][:3], np.array([1.0, 1.0, 0.0], np.float32)
+    r, a = pair_batch(4, T, seed=11)
+    text, has = windows["text"], np.array([1.0, 1.0, 1.0, 0.0], np.float32)
     reactor, sec = batched_react(model, params, stats, a, text, has, seed=0)
-    assert reactor.shape == (3, T, 22, 3) and np.isfinite(reactor).all() and sec > 0
+    assert reactor.shape == (4, T, 22, 3) and np.isfinite(reactor).all() and sec > 0
     np.testing.assert_allclose(reactor[:, :H], np.repeat(warmup_poses(a)[:, None], H, 1))
     # After training on ground-truth windows, a window planned from a ground-truth history
     # stays near the ground truth (the recovered pelvis within 0.5 m of it).
@@ -137,6 +138,7 @@ def test_windows_through_the_sweep(trained, windows, kind):
         assert np.abs(again[:, H:] - reactor[:, H:]).max() > 1e-4
 
 
+@pytest.mark.slow
 def test_train_baseline_checkpoint_and_load(tmp_path):
     """train_baseline end to end on a few built-in clips: Orbax checkpoint, metrics, resume,
     load_baseline and eval.sweep.load_model find it by its kind."""
@@ -162,7 +164,7 @@ def test_train_baseline_checkpoint_and_load(tmp_path):
     assert meta["kind"] == "interformer" and isinstance(model, B.InterFormerStyle)
     assert stats["mean"].shape == (443,)
     assert type(load_model(tmp_path / "run/checkpoints")[0]) is B.InterFormerStyle
-    # The planner's own trainer refuses nothing here, but another kind's resume is refused.
+    # Resuming another kind's run is refused before anything is built.
     wrong = load_config("tiny", ["baseline.kind=camdm", "planner_train.phase_steps=[8,0,0]",
                                  "data.synthetic_n=12", f"data.cache_dir={tmp_path / 'cache'}"])
     with pytest.raises(ckpt.CheckpointError):

@@ -143,6 +143,13 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     if not resume and ckpt.latest_step(ckpt_dir) is not None:
         raise FileExistsError(f"{ckpt_dir} already holds checkpoints: pass --resume to continue "
                               f"or choose another --out")
+    if resume and ckpt.latest_step(ckpt_dir) is not None:
+        old = ckpt.read_meta(ckpt_dir)
+        if old.get("kind") != cfg.baseline.kind or \
+                old.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
+            raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint is a {old.get('kind')} with "
+                                       f"denoiser {old.get('config', {}).get('denoiser')}, not "
+                                       f"this config's {cfg.baseline.kind}")
     train_clips, val_clips = load_clips(cfg, data_dir)
     cache = Path(cfg.data.cache_dir) / f"text_{Path(cfg.text.encoder).name}.npz"
     text_index, text_table = embed_texts(train_clips + val_clips, cfg.text.encoder,
@@ -162,11 +169,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     if resume and ckpt.latest_step(ckpt_dir) is not None:
         zeros = {"mean": np.zeros(rep.FEATURE_DIM, np.float32),
                  "std": np.ones(rep.FEATURE_DIM, np.float32)}
-        stored, meta, _ = ckpt.restore(ckpt_dir, target=_pack(state, rng, zeros))
-        old = meta.get("config", {})
-        if meta.get("kind") != cfg.baseline.kind or old.get("denoiser") != to_dict(cfg)["denoiser"]:
-            raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint is a {meta.get('kind')} with "
-                                       f"denoiser {old.get('denoiser')}, not this config's")
+        stored, _, _ = ckpt.restore(ckpt_dir, target=_pack(state, rng, zeros))
         state = {"params": stored["params"], "ema": stored["ema"],
                  "opt_state": serialization.from_state_dict(state["opt_state"],
                                                             stored["opt_state"]),

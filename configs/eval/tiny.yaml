@@ -13,7 +13,7 @@ eval:
   n_clips: 280        # its first 32 test clips
   frames: 80
   seeds: 2
-  iv_every: 80
+  iv_every: 40
   max_clips: 32        # R-precision needs batches of 32; Diversity (200 pairs) is left out
 videos: 1
 ours: ours
