@@ -59,7 +59,7 @@ r = json.load(open(raw))
 row = {"name": name, "part": part, "scaling": scaling, "mode": mode, "devices": int(devices),
        "throughput": eval(expr, {}, {"r": r}), "unit": unit, "raw": r}
 json.dump(row, open(f"{out}/{name}.json", "w"), indent=1)
-print(f"{name}: {row['throughput']:.1f} {unit}", flush=True)
+print(f"{name}: {row['throughput']} {unit}", flush=True)
 EOF
 }
 
@@ -125,7 +125,8 @@ summary, lines = [], ["| part | scaling | mode | GPUs | global batch / envs | th
 for (part, scaling, mode), by_n in sorted(groups.items()):
     base = by_n.get(1)
     for n, r in sorted(by_n.items()):
-        eff = r["throughput"] / (n * base["throughput"]) if base and base["throughput"] else None
+        ok = base and base["throughput"] and r["throughput"] is not None
+        eff = r["throughput"] / (n * base["throughput"]) if ok else None
         raw = r["raw"]
         size = raw.get("global_batch", raw.get("num_envs"))
         item = {"part": part, "scaling": scaling, "mode": mode, "devices": n, "size": size,
@@ -136,7 +137,8 @@ for (part, scaling, mode), by_n in sorted(groups.items()):
         if part == "planner":
             item["iterations_per_s"] = raw["iterations_per_s"]
         summary.append(item)
-        lines.append(f"| {part} | {scaling} | {mode} | {n} | {size} | {r['throughput']:.1f} {r['unit']} | "
+        thr = "-" if r["throughput"] is None else f"{r['throughput']:.1f}"
+        lines.append(f"| {part} | {scaling} | {mode} | {n} | {size} | {thr} {r['unit']} | "
                      + (f"{eff:.3f}" if eff is not None else "-") + " | "
                      + (f">= {bars[n]}" if n in bars else "-") + " |")
 json.dump(summary, open(os.path.join(out, "summary.json"), "w"), indent=1)

@@ -13,7 +13,8 @@ JSON of what it saw and the test asserts on it. Real training runs with real Orb
 The scenario uses only the rollout phase (``phase_steps=[0,0,6]``), which exercises the whole
 step (loss, update, full-sampling rollout) with one compiled variant per device count, a
 persistent compilation cache so the resumed runs do not compile again, and a lower XLA CPU
-optimisation level (faster compiles). About 75 s on the loaded 2-core machine.
+optimisation level (faster compiles). About 60 s of CPU time (60-110 s wall on the shared
+2-core machine).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 N_DEV = 4
@@ -120,12 +122,14 @@ def _scenario(work: Path) -> dict:
     return res
 
 
+@pytest.mark.slow
 def test_data_parallel_matches_single_device_and_resumes_across_device_counts(tmp_path):
     # Lower XLA CPU backend optimisation: the same programs compile ~3x faster (both device
     # counts use the same flags, so the comparison is unaffected).
     env = dict(os.environ, JAX_PLATFORMS="cpu",
                XLA_FLAGS=f"--xla_force_host_platform_device_count={N_DEV} "
-                         "--xla_backend_optimization_level=0 --xla_llvm_disable_expensive_passes=true",
+                         "--xla_backend_optimization_level=0 "
+                         "--xla_llvm_disable_expensive_passes=true",
                PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.run([sys.executable, __file__, str(tmp_path)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=600)
@@ -138,7 +142,7 @@ def test_data_parallel_matches_single_device_and_resumes_across_device_counts(tm
     # The batch is split over the mesh; params and optimiser state are replicated on it.
     sh4 = dp4["throughput"]["sharding"]
     assert dp4["throughput"]["devices"] == N_DEV and dp1["throughput"]["devices"] == 1
-    assert sh4["batch"]["spec"] == "PartitionSpec('data',)" or sh4["batch"]["spec"] == "P('data',)"
+    assert sh4["batch"]["spec"] in ("PartitionSpec('data',)", "P('data',)")
     assert sh4["batch"]["devices"] == N_DEV
     assert sh4["batch"]["shape"][0] == 4 and sh4["batch"]["shard_shape"][0] == 1
     assert sh4["batch"]["shard_shape"][1:] == sh4["batch"]["shape"][1:]
@@ -164,6 +168,7 @@ def test_data_parallel_matches_single_device_and_resumes_across_device_counts(tm
         r = runs[name]
         assert r["step"] == 6 and r["throughput"]["start_step"] == 3
         assert r["throughput"]["iterations"] == 3
+        assert r["throughput"]["iterations_per_s"] is None  # its only group was the compile
         np.testing.assert_allclose(r["train"]["6"], dp1["train"]["6"], rtol=1e-4, atol=1e-6)
         np.testing.assert_allclose(r["val"]["6"], dp1["val"]["6"], rtol=1e-4, atol=1e-6)
         assert r["param_max_abs_diff_vs_dp1"] < 1e-4 * max(r["param_scale"], 1.0)

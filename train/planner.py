@@ -193,7 +193,8 @@ def sharding_report(tree) -> dict:
 
 
 class ThroughputMeter:
-    """Training iterations/s after compilation, excluding validation and checkpoint writes.
+    """Training iterations/s after compilation, excluding validation and checkpoint writes
+    (None when every iteration of the run was in a compiling call).
 
     ``first(variant)``/``compiled(...)`` time the first call of each jit variant (compile + one
     group); ``pause``/``resume`` bracket work that is not training. Time is only read after
@@ -218,12 +219,12 @@ class ThroughputMeter:
             self._t0 = None
 
     def summary(self, **extra) -> dict:
-        rate = self.steady_it / self.steady_s if self.steady_s > 0 else float("nan")
+        rate = self.steady_it / self.steady_s if self.steady_it and self.steady_s > 0 else None
         out = {"iterations_per_s": rate, "steady_iterations": self.steady_it,
                "steady_seconds": self.steady_s, "compile_s": dict(self.compile_s)}
         out.update(extra)
         if "global_batch" in out:
-            out["samples_per_s"] = rate * out["global_batch"]
+            out["samples_per_s"] = None if rate is None else rate * out["global_batch"]
         return out
 
 
@@ -630,5 +631,11 @@ def cmd_train_planner(args):
     m = summary["metrics"]
     print(f"iteration {summary['step']}/{summary['total']} in {summary['seconds']:.0f} s; "
           + ", ".join(f"{k}={v:.4g}" for k, v in sorted(m.items()) if not math.isnan(v)))
+    t = summary["throughput"]
+    rate = ("no steady iterations" if t["iterations_per_s"] is None else
+            f"{t['iterations_per_s']:.2f} it/s ({t['samples_per_s']:.0f} samples/s)")
+    print(f"throughput: {rate} after compilation on {t['devices']} device(s), global batch "
+          f"{t['global_batch']}; compile "
+          + ", ".join(f"{k} {v:.1f} s" for k, v in t["compile_s"].items()))
     print(f"checkpoints: {summary['checkpoints']}")
     return 0
