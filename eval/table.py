@@ -280,8 +280,11 @@ def physics_unavailable(row: RowSpec) -> str | None:
 def physics_react_fn(row: RowSpec, model, params, stats, actor, text, has_text):
     """``seed -> (reactor (N, T, 22, 3), seconds per planner window)`` through the physics
     tracker: ``InteractionSystem.rollout`` (planner every ``row.replan_every`` frames, tracker
-    policy, MJX) over all N test interactions at once."""
+    policy, MJX) over all N test interactions at once. actor: (N, T, 22, 3); text: (N, E);
+    has_text: (N,). The seconds are the whole rollout's (planner + tracker + physics for every
+    frame) divided by the number of plans."""
     import jax
+    import jax.numpy as jnp
 
     from humanx_jax.interaction import InteractionSystem, tracker_physics
     from humanx_jax.policy import load_tracker
@@ -293,10 +296,14 @@ def physics_react_fn(row: RowSpec, model, params, stats, actor, text, has_text):
     p = system.params(params, stats, tracker.params)
     frames = actor.shape[1]
     windows = max(1, len([n for n in range(frames) if system.is_replan_frame(n)]))
+    args = (p, jnp.asarray(actor, jnp.float32), jnp.asarray(text, jnp.float32),
+            jnp.asarray(has_text, jnp.float32))
+    # compiled ahead of time, so the seconds per window below exclude the compile
+    rollout = system.rollout_jit.lower(*args, jax.random.PRNGKey(0)).compile()
 
     def react(seed):
         t0 = time.perf_counter()
-        out = system.rollout_jit(p, actor, text, has_text, jax.random.PRNGKey(seed))
+        out = rollout(*args, jax.random.PRNGKey(seed))
         reactor = np.asarray(jax.block_until_ready(out["reactor"]))
         return reactor, (time.perf_counter() - t0) / windows
 

@@ -241,3 +241,39 @@ def test_tiny_table_end_to_end_resume_and_report(tmp_path):
     # 80 frames drawn every 2nd; ground truth, CAMDM-style, InterFormer-style, ours: 4 x 320 px
     assert frames.shape == (40, 320, 4 * 320, 3)
     assert (tmp_path / "report" / "metrics.png").exists()
+
+
+@pytest.mark.slow
+def test_physics_row_through_the_interaction_rollout(tmp_path):
+    """A physics row runs the planner through humanx_jax.interaction's batched rollout with a
+    real (random, zero-policy) tracker checkpoint and is scored by the same sweep; without a
+    tracker it is skipped with the reason."""
+    from eval import sweep
+    from eval.evaluator import Evaluator
+    from eval.table import RowSpec, physics_react_fn, physics_unavailable
+    from humanx_jax.react import ASSETS
+    from physics_utils import random_tracker, standing_pair, tiny_planner
+
+    missing = RowSpec(name="p", physics=True, tracker=str(tmp_path / "none"))
+    assert "needs a tracker checkpoint" in physics_unavailable(missing)
+    row = RowSpec(name="p", physics=True, tracker=str(random_tracker(tmp_path / "tracker",
+                                                                      zero_policy=True)),
+                  replan_every=8)
+    assert physics_unavailable(row) is None
+    planner, params, stats = tiny_planner(4, 8)   # plans "keep standing" (see physics_utils)
+    r, a, _ = standing_pair(24)
+    shift = np.array([0.0, 0.4, 0.0], np.float32)
+    test = {"actor": np.stack([a, a + shift]), "reactor": np.stack([r, r + shift]),
+            "texts": ["", ""]}
+    text, has = np.zeros((2, 384), np.float32), np.zeros(2, np.float32)
+    react = physics_react_fn(row, planner, params, stats, test["actor"], text, has)
+    reactor, sec = react(0)
+    assert reactor.shape == (2, 24, 22, 3) and np.isfinite(reactor).all() and sec > 0
+    # the zero policy's PD controllers hold the standing reference: the pelvis stays up
+    assert (reactor[:, :, 0, 2] > 0.8).all()
+    res = sweep.sweep_model(planner, params, stats, test, text, has, Evaluator.load(
+        ASSETS / "evaluator"), 2, 8, sweep.cross_distance_reference(test["reactor"], test["actor"]),
+        react_fn=react, progress=False, keep=1)
+    for key in ("fid", "penetration_mm", "skating_mm", "iv_cm3", "fid_cd", "div_cd"):
+        assert np.isfinite(res["metrics"][key]["mean"]), key
+    assert res["samples"].shape == (1, 24, 22, 3)
