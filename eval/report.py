@@ -150,11 +150,13 @@ def write_report(table_dir, report_dir, command: str | None = None, videos: bool
               "each of them and counted once in the total.)", "",
               "## Table", "", markdown_table(result), ""]
     baselines = [n for n, i in info.items() if i["group"] == "Baselines" and i["status"] == "done"]
-    if ours in result["rows"] and result["rows"][ours] and baselines:
-        lines += [f"## {ours} against the baselines", "",
+    mine = [n for n in [ours] + [n for n, i in info.items() if i["physics"]]
+            if result["rows"].get(n)]
+    for m in mine if baselines else []:
+        lines += [f"## {m} against the baselines", "",
                   "By the 95% intervals over seeds (→ metrics: distance to the ground truth):", ""]
         for b in baselines:
-            c = compare(result, ours, b)
+            c = compare(result, m, b)
             lines.append(f"- vs {b}: better on {', '.join(c['better']) or 'nothing'}; worse on "
                          f"{', '.join(c['worse']) or 'nothing'}; not separable on "
                          f"{', '.join(c['tie']) or 'nothing'}.")

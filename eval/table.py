@@ -9,7 +9,7 @@ tracker. For every row ``humanx eval table``:
 
 1. resolves the row's :class:`humanx_jax.config.Config` (base preset + the table's ``set`` + the
    budget + the row's ``set``); rows whose resolved training config is identical share one model
-   (e.g. "ours", "unconstrained" and "diffusion steps 8" are one training);
+   (e.g. "ours", "unconstrained" and the physics rows are one training);
 2. trains the model unless ``OUT/models/<kind>-<hash>/done.json`` says it is finished (an
    interrupted training continues from its last checkpoint);
 3. evaluates it with the same sweep as ``humanx eval`` (``eval.sweep.sweep_model``: the built-in
@@ -19,6 +19,11 @@ tracker. For every row ``humanx eval table``:
 4. writes ``OUT/table.md`` (the paper's layout: Reaction | Physics | Interaction | Latency),
    ``OUT/table.json`` (every number, per seed too), ``OUT/plots/metrics.png`` (bars with 95%
    intervals), ``OUT/plots/training_curves.png`` and appends what it did to ``OUT/log.jsonl``.
+
+Resuming: ``--resume`` reuses every finished training and evaluation; an interrupted training
+continues from its last checkpoint; ``--max-seconds`` stops starting new work after that long (a
+running training stops with a checkpoint) and leaves the remaining rows ``pending`` in the
+outputs, so a table can be spread over several time-limited GPU sessions.
 
 Physics rows (``physics: true``) run the planner's windows through
 ``humanx_jax.interaction.InteractionSystem.rollout`` with a tracker checkpoint; when the module
@@ -264,9 +269,9 @@ def physics_unavailable(row: RowSpec) -> str | None:
     """Why a physics row cannot run here (None: it can)."""
     if importlib.util.find_spec("humanx_jax.interaction") is None:
         return "needs humanx_jax.interaction (the batched physics rollout), not in this tree"
-    from humanx_jax.react import ASSETS
+    from humanx_jax.react import default_tracker_path
 
-    path = Path(row.tracker) if row.tracker else ASSETS / "tracker"
+    path = Path(row.tracker) if row.tracker else default_tracker_path()
     if not path.exists():
         return (f"needs a tracker checkpoint at {path} (train one with `humanx train tracker`, "
                 "or give the row a 'tracker' path)")
@@ -288,9 +293,9 @@ def physics_react_fn(row: RowSpec, model, params, stats, actor, text, has_text):
 
     from humanx_jax.interaction import InteractionSystem, tracker_physics
     from humanx_jax.policy import load_tracker
-    from humanx_jax.react import ASSETS
+    from humanx_jax.react import default_tracker_path
 
-    tracker = load_tracker(Path(row.tracker) if row.tracker else ASSETS / "tracker")
+    tracker = load_tracker(Path(row.tracker) if row.tracker else default_tracker_path())
     system = InteractionSystem(model, tracker_physics(tracker), replan_every=row.replan_every,
                                use_physics=True)
     p = system.params(params, stats, tracker.params)
