@@ -230,7 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
-    except (FileNotFoundError, ValueError) as e:
+    except (FileNotFoundError, FileExistsError, ValueError) as e:
         # Bad input is reported as one clear line, not a traceback.
         print(f"humanx: error: {e}", file=sys.stderr)
         return 2

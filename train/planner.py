@@ -617,7 +617,8 @@ def plot_curves(metrics_path, png_path):
         ax.set_xlabel("iteration")
         if key != "sample_mpjpe_mm":
             ax.set_yscale("log")
-        ax.legend()
+        if ax.lines:
+            ax.legend()
     fig.tight_layout()
     fig.savefig(png_path, dpi=80)
     plt.close(fig)
