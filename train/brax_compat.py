@@ -29,8 +29,13 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-_REPLICATED_AXIS = "_device_put_replicated"
-_SHARDED_AXIS = "_device_put_sharded"
+# The mesh axis is named like brax's own pmap axis (``_PMAP_AXIS_NAME = 'i'`` in its ppo, sac and
+# apg trainers): a pmap output is sharded over a mesh named after the pmap's axis, and jit keys
+# its cache on input shardings, so arrays placed here under another name made every later call
+# that mixes them with pmap outputs compile again (seen: Brax's evaluator recompiled at every
+# evaluation, 63 s each on an H100, and the second training epoch recompiled).
+_REPLICATED_AXIS = "i"
+_SHARDED_AXIS = "i"
 
 
 def _has(name: str) -> bool:
