@@ -28,7 +28,6 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
-from flax import serialization
 from tqdm.auto import tqdm
 
 from humanx_jax import baselines as B
@@ -112,13 +111,6 @@ def make_eval_fn(model, cfg: Config):
     return jax.jit(evaluate)
 
 
-def _pack(state, rng, stats):
-    return {"params": state["params"], "ema": state["ema"],
-            "opt_state": serialization.to_state_dict(state["opt_state"]),
-            "step": np.int64(state["step"]), "rng": np.asarray(rng),
-            "stats": {"mean": np.asarray(stats["mean"]), "std": np.asarray(stats["std"])}}
-
-
 def _meta(cfg: Config, text_dim: int) -> dict:
     return {"version": CKPT_VERSION, "kind": cfg.baseline.kind, "config": to_dict(cfg),
             "feature_dim": rep.FEATURE_DIM, "cond_dim": B.COND_DIM,
@@ -131,7 +123,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     summary as :func:`train.planner.train_planner` (step, total, metrics, checkpoints, seconds,
     finished)."""
     from train.planner import compute_stats, embed_texts, load_clips, make_optimizer, make_sampler
-    from train.planner import plot_curves
+    from train.planner import pack_train_state, plot_curves, restore_train_state
 
     model = B.make_model(cfg)
     tc = cfg.planner_train
@@ -167,16 +159,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     params = model.init(rng)
     state = {"params": params, "ema": params, "opt_state": tx.init(params), "step": jnp.int32(0)}
     if resume and ckpt.latest_step(ckpt_dir) is not None:
-        zeros = {"mean": np.zeros(rep.FEATURE_DIM, np.float32),
-                 "std": np.ones(rep.FEATURE_DIM, np.float32)}
-        stored, _, _ = ckpt.restore(ckpt_dir, target=_pack(state, rng, zeros))
-        state = {"params": stored["params"], "ema": stored["ema"],
-                 "opt_state": serialization.from_state_dict(state["opt_state"],
-                                                            stored["opt_state"]),
-                 "step": jnp.int32(stored["step"])}
-        rng = jnp.asarray(stored["rng"], jnp.uint32)
-        stats = {key: jnp.asarray(v) for key, v in stored["stats"].items()}
-        print(f"resumed from {ckpt_dir} at iteration {int(stored['step'])}")
+        state, rng, stats, _ = restore_train_state(ckpt_dir, state, rng)
     else:
         stats = {key: jnp.asarray(v) for key, v in compute_stats(model, data).items()}
 
@@ -190,7 +173,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
         return (b["reactor"], b["actor"], b["text"], (b["text_index"] >= 0).astype(np.float32))
 
     def save(it):
-        ckpt.save(ckpt_dir, it, _pack(state, rng, stats), meta)
+        ckpt.save(ckpt_dir, it, pack_train_state(state, rng, stats), meta)
 
     stop = {"flag": False}
     old_handler = signal.signal(signal.SIGTERM, lambda *_: stop.update(flag=True))

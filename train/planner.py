@@ -384,12 +384,29 @@ def make_eval_fn(planner: Planner, cfg: Config, mesh: Mesh | None = None, batch:
 # ----------------------------------------------------------------------------- checkpoints
 
 
-def _pack(train_state, rng, stats):
+def pack_train_state(train_state, rng, stats):
+    """The checkpointed pytree of a training run (planner and baselines): params, EMA,
+    optimiser state, step, RNG key data and the normalisation statistics."""
     return {"params": train_state["params"], "ema": train_state["ema"],
             "opt_state": serialization.to_state_dict(train_state["opt_state"]),
             "step": np.int64(train_state["step"]), "rng": np.asarray(jax.random.key_data(rng))
             if jnp.issubdtype(rng.dtype, jax.dtypes.prng_key) else np.asarray(rng),
             "stats": {"mean": np.asarray(stats["mean"]), "std": np.asarray(stats["std"])}}
+
+
+def restore_train_state(ckpt_dir, train_state, rng):
+    """Newest checkpoint of ``ckpt_dir`` in the structure of ``train_state`` (a fresh one).
+    -> (train_state, rng, stats, meta)."""
+    stats0 = {"mean": np.zeros(rep.FEATURE_DIM, np.float32),
+              "std": np.ones(rep.FEATURE_DIM, np.float32)}
+    state, meta, _ = ckpt.restore(ckpt_dir, target=pack_train_state(train_state, rng, stats0))
+    restored = {"params": state["params"], "ema": state["ema"],
+                "opt_state": serialization.from_state_dict(train_state["opt_state"],
+                                                           state["opt_state"]),
+                "step": jnp.int32(state["step"])}
+    stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
+    print(f"resumed from {ckpt_dir} at iteration {int(state['step'])}")
+    return restored, jnp.asarray(state["rng"], jnp.uint32), stats, meta
 
 
 def _meta(cfg: Config, encoder_name: str, text_dim: int, extra=None):
@@ -471,20 +488,10 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     train_state = {"params": params, "ema": params, "opt_state": tx.init(params),
                    "step": jnp.int32(0)}
     if resume and ckpt.latest_step(ckpt_dir) is not None:
-        stats0 = {"mean": np.zeros(rep.FEATURE_DIM, np.float32),
-                  "std": np.ones(rep.FEATURE_DIM, np.float32)}
-        template = _pack(train_state, rng, stats0)
-        state, meta, step = ckpt.restore(ckpt_dir, target=template)
+        train_state, rng, stats, meta = restore_train_state(ckpt_dir, train_state, rng)
         if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
             raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint was trained with another "
                                        f"denoiser config: {meta.get('config', {}).get('denoiser')}")
-        train_state = {"params": state["params"], "ema": state["ema"],
-                       "opt_state": serialization.from_state_dict(train_state["opt_state"],
-                                                                  state["opt_state"]),
-                       "step": jnp.int32(state["step"])}
-        rng = jnp.asarray(state["rng"], jnp.uint32)
-        stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
-        print(f"resumed from {ckpt_dir} at iteration {int(state['step'])}")
     else:
         stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data).items()}
 
@@ -503,7 +510,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                 (b["text_index"] >= 0).astype(np.float32))
 
     def save(step_):
-        ckpt.save(ckpt_dir, step_, _pack(train_state, rng, stats), meta)
+        ckpt.save(ckpt_dir, step_, pack_train_state(train_state, rng, stats), meta)
 
     stop = {"flag": False}
 
