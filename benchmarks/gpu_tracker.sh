@@ -4,6 +4,7 @@
 # the prebuilt CMU library (train.tracker.cmu_libraries' cache) and earlier run folders travel
 # under runs/. Usage (carry [".whl", "runs/data", "runs/tracker_gpu"]):
 #   bash benchmarks/gpu_tracker.sh bench                       # humanx bench env + bench train
+#   bash benchmarks/gpu_tracker.sh bench_env [--envs N ...]    # humanx bench env only
 #   bash benchmarks/gpu_tracker.sh train RUN SECS [--set ...]  # one chunk of `humanx train tracker`
 #   bash benchmarks/gpu_tracker.sh eval NAME=CKPT ... [--max-frames N]  # held-out evaluation
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar.
@@ -25,6 +26,8 @@ case $mode in
   bench)
     hx bench env --envs 4096 16384 --steps 50 --json "$OUT/bench_env.json" 2>&1 | grep -v warp
     hx bench train --epochs 3 --json "$OUT/bench_train.json" "$@" 2>&1 | grep -v warp ;;
+  bench_env)
+    hx bench env --steps 50 --json "$OUT/bench_env.json" "$@" 2>&1 | grep -v warp ;;
   train)
     RUN=$1; SECS=$2; shift 2
     RES=(); [ -d "runs/$RUN/checkpoints" ] && RES=(--resume)

@@ -109,6 +109,9 @@ PD_GAINS = np.array([
     _LEG, _LEG, _TORSO, _LEG, _LEG, _TORSO, _LEG, _LEG, _TORSO, _LEG, _LEG,
     _ARM, _ARM, _ARM, _ARM, _ARM, _ARM, _ARM, _ARM, _WRIST, _WRIST,
 ])
+# kv / kp of every joint (s): the lead of pd_targets' velocity feed-forward, and its clip (rad)
+PD_LEAD = 0.1
+PD_LEAD_MAX = 0.5
 ARMATURE = 0.02                 # kg m^2 at scale 1 (x scale**5), every hinge
 
 _D = np.deg2rad
@@ -151,6 +154,16 @@ def _joint_ranges() -> np.ndarray:
 
 
 JOINT_RANGES = _joint_ranges()
+
+# Joint limits are off by default. The references are poses of the project skeleton made by
+# inverse kinematics from joint positions, which puts swing and twist where the bone directions
+# allow, not where anatomy would: on the CMU held-out library 95 % of the frames have at least
+# one hinge outside JOINT_RANGES (spine2 y in 53 % of the frames, knee x 36-43 %, up to 91 deg
+# against +-10), so a limited model cannot reach them and PD-only tracking drifts by > 10 cm
+# within 8 frames. The tracker's actions are residuals of at most ``action_scale`` around the
+# reference's own targets, so the policy cannot drive a joint far outside the reference's pose
+# anyway; dropping the 63 limit constraints also makes each physics step cheaper.
+JOINT_LIMITS = False
 
 
 # --------------------------------------------------------------------------------------------
@@ -236,6 +249,36 @@ def _box(body, name, center, half, mass):
                          group=HUMANOID_GEOM_GROUP)
 
 
+def _foot_box(j: int, scale: float, off: np.ndarray):
+    """(center (3,), half sizes (3,)) in body j's frame of the box geom of an ankle or toe
+    ("foot") body. off: (22, 3) scaled rest offsets."""
+    s = scale
+    if S.JOINT_NAMES[j].endswith("_ankle"):
+        # Heel-to-toe-joint box; its bottom face (the sole) is SOLE_BELOW_ANKLE below the ankle.
+        toe = off[S.PARENTS.index(j)]                      # ankle -> toe joint
+        heel_x, h = -0.06 * s, 0.05 * s
+        bottom = -SOLE_BELOW_ANKLE * s
+        return (np.array([(heel_x + toe[0]) / 2, toe[1] / 2, bottom + h / 2]),
+                np.array([(toe[0] - heel_x) / 2, 0.045 * s, h / 2]))
+    # Toe box in front of the toe joint, sole at the toe joint's height (z = 0 planted).
+    h = 0.02 * s
+    return np.array([0.025 * s, 0.0, h / 2]), np.array([0.025 * s, 0.045 * s, h / 2])
+
+
+FOOT_JOINTS = (7, 8, 10, 11)    # ankles and toes: the bodies with foot boxes
+
+
+def sole_points(scale: float = 1.0) -> np.ndarray:
+    """The four bottom corners of each foot box, in its body's frame, for FOOT_JOINTS.
+    -> (4 bodies, 4 corners, 3) float32 (m)."""
+    off = S.rest_offsets(scale)
+    out = []
+    for j in FOOT_JOINTS:
+        c, h = _foot_box(j, scale, np.asarray(off))
+        out.append([c + h * np.array([sx, sy, -1.0]) for sx in (-1, 1) for sy in (-1, 1)])
+    return np.asarray(out, np.float32)
+
+
 def _body_geoms(body, j: int, scale: float, off: np.ndarray) -> None:
     """Adds the geom(s) of project joint j's body. off: (22, 3) scaled rest offsets."""
     s = scale
@@ -249,17 +292,9 @@ def _body_geoms(body, j: int, scale: float, off: np.ndarray) -> None:
         _capsule(body, gname, np.zeros(3), off[S.PARENTS.index(j)] * 0.92, 0.065 * s, m)
     elif name.endswith("_knee"):
         _capsule(body, gname, np.zeros(3), off[S.PARENTS.index(j)] * 0.92, 0.048 * s, m)
-    elif name.endswith("_ankle"):
-        # Heel-to-toe-joint box; its bottom face (the sole) is SOLE_BELOW_ANKLE below the ankle.
-        toe = off[S.PARENTS.index(j)]                      # ankle -> toe joint
-        heel_x, h = -0.06 * s, 0.05 * s
-        bottom = -SOLE_BELOW_ANKLE * s
-        center = [(heel_x + toe[0]) / 2, toe[1] / 2, bottom + h / 2]
-        _box(body, gname, center, [(toe[0] - heel_x) / 2, 0.045 * s, h / 2], m)
-    elif name.endswith("_foot"):
-        # Toe box in front of the toe joint, sole at the toe joint's height (z = 0 planted).
-        h = 0.02 * s
-        _box(body, gname, [0.025 * s, 0.0, h / 2], [0.025 * s, 0.045 * s, h / 2], m)
+    elif name.endswith("_ankle") or name.endswith("_foot"):
+        center, half = _foot_box(j, scale, off)
+        _box(body, gname, center, half, m)
     elif name in ("spine1", "spine2"):
         z = 0.5 * off[S.PARENTS.index(j)][2]
         _capsule(body, gname, np.array([-0.02 * s, -0.07 * s, z]),
@@ -305,12 +340,15 @@ def _add_actor(spec: mujoco.MjSpec, scale: float, off: np.ndarray) -> None:
                  rgba=[0.9, 0.4, 0.3, 0.6])
 
 
-def build_spec(scale: float = 1.0, with_actor: bool = False) -> mujoco.MjSpec:
+def build_spec(scale: float = 1.0, with_actor: bool = False,
+               joint_limits: bool = JOINT_LIMITS) -> mujoco.MjSpec:
     """The humanoid (and floor, and optionally the actor's mocap bodies) as an MjSpec.
 
     scale: body scale (1 = skeleton.REST_POSITIONS, ~1.68 m tall, 70 kg); lengths scale with
     ``scale``, masses with ``scale**3``, PD gains with ``scale**4``.
     with_actor: add 22 non-colliding mocap bodies ``actor_<joint>`` (viewing/interpenetration).
+    joint_limits: limit the hinges and clip the actuator targets to ``JOINT_RANGES`` (default
+        ``JOINT_LIMITS``, off: see its comment).
     """
     scale = float(scale)
     if not np.isfinite(scale) or scale <= 0:
@@ -341,10 +379,11 @@ def build_spec(scale: float = 1.0, with_actor: bool = False) -> mujoco.MjSpec:
             b = bodies[S.PARENTS[n]].add_body(name=S.JOINT_NAMES[n], pos=off[n].tolist())
             for a in range(3):
                 axis = np.eye(3)[a]
+                lim = mujoco.mjtLimited.mjLIMITED_TRUE if joint_limits else \
+                    mujoco.mjtLimited.mjLIMITED_FALSE
                 b.add_joint(name=f"{S.JOINT_NAMES[n]}_{AXES[a]}", type=mujoco.mjtJoint.mjJNT_HINGE,
                             axis=axis.tolist(), range=JOINT_RANGES[n, a].tolist(),
-                            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-                            armature=ARMATURE * scale ** 5)
+                            limited=lim, armature=ARMATURE * scale ** 5)
         else:
             h = n - S.NUM_JOINTS
             w = HAND_PARENT[h]
@@ -363,8 +402,11 @@ def build_spec(scale: float = 1.0, with_actor: bool = False) -> mujoco.MjSpec:
             jn = f"{S.JOINT_NAMES[j]}_{AXES[a]}"
             act = spec.add_actuator(name=jn, target=jn, trntype=mujoco.mjtTrn.mjTRN_JOINT)
             act.set_to_position(kp=float(kp), kv=float(kv))
-            act.ctrlrange = JOINT_RANGES[j, a].tolist()
-            act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            if joint_limits:
+                act.ctrlrange = JOINT_RANGES[j, a].tolist()
+                act.ctrllimited = mujoco.mjtLimited.mjLIMITED_TRUE
+            else:
+                act.ctrllimited = mujoco.mjtLimited.mjLIMITED_FALSE
 
     for g in CONTACT_GEOMS:
         spec.add_pair(name=f"floor_{g}", geomname1=FLOOR_GEOM, geomname2=g, condim=3,
@@ -375,9 +417,10 @@ def build_spec(scale: float = 1.0, with_actor: bool = False) -> mujoco.MjSpec:
     return spec
 
 
-def build_model(scale: float = 1.0, with_actor: bool = False) -> mujoco.MjModel:
+def build_model(scale: float = 1.0, with_actor: bool = False,
+                joint_limits: bool = JOINT_LIMITS) -> mujoco.MjModel:
     """Compiled :func:`build_spec`. -> mujoco.MjModel (use ``mjx.put_model`` for MJX)."""
-    return build_spec(scale, with_actor).compile()
+    return build_spec(scale, with_actor, joint_limits).compile()
 
 
 def default_qpos(model: mujoco.MjModel) -> np.ndarray:
@@ -466,6 +509,31 @@ def pose_from_qpos(qpos):
     lq = lq.at[..., 0, :].set(R.quat_normalize(qpos[..., 3:7]))
     lq = lq.at[..., list(HINGED_JOINTS), :].set(hq)
     return lq, qpos[..., :3]
+
+
+def wrap_angle(x):
+    """Angles wrapped to [-pi, pi). x: (...) radians -> (...)."""
+    return jnp.mod(jnp.asarray(x) + jnp.pi, 2.0 * jnp.pi) - jnp.pi
+
+
+def pd_targets(hinge_qpos, local_quats, residual=0.0, hinge_vel=None):
+    """Actuator targets for a reference pose plus a residual.
+
+    Each target is the angle nearest to the current hinge angle (so a reference crossing +-pi
+    on an unlimited hinge does not send it the long way round). With ``hinge_vel`` (the
+    reference's hinge velocities) the target leads by ``PD_LEAD * hinge_vel``: a position
+    actuator's force kp (ctrl - q) - kv qdot then equals kp (q_ref - q) + kv (qdot_ref - qdot),
+    PD tracking of the reference's velocity instead of damping toward rest (which lags a moving
+    reference by kv / kp = 0.1 s: 40 cm for a foot at 4 m/s). The lead is clipped to
+    ``PD_LEAD_MAX`` (Euler-angle flips near gimbal lock give spurious velocities).
+    hinge_qpos: (..., 63) current ``qpos[7:]``; local_quats: (..., 22, 4) reference pose;
+    residual: (..., 63) or scalar radians; hinge_vel: (..., 63) rad/s or None -> (..., 63).
+    """
+    target = hinge_targets(local_quats) + residual
+    ctrl = hinge_qpos + wrap_angle(target - hinge_qpos)
+    if hinge_vel is not None:
+        ctrl = ctrl + jnp.clip(PD_LEAD * jnp.asarray(hinge_vel), -PD_LEAD_MAX, PD_LEAD_MAX)
+    return ctrl
 
 
 def hinge_targets(local_quats):

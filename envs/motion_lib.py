@@ -48,8 +48,8 @@ from envs import humanoid as H
 
 FPS = 30.0
 ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
+LIB_VERSION = 2           # bump when a builder's output changes (cached libraries are keyed on it)
 MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track
-_TOES = (10, 11)          # the "foot" (toe) joints: on z = 0 when planted
 
 
 @struct.dataclass
@@ -141,7 +141,8 @@ def _fd(x: np.ndarray) -> np.ndarray:
 def _kinematics_kernel(scale: float):
     """jit: (rot (T, 22, 4), root (T, 3)) -> normalised rot, FK joints (T, 22, 3), global rots,
     hinge angles (T, 63), world and root-local angular velocities (T, 22, 3) / (T, 3) of the
-    forward differences (row T-1 meaningless: it wraps around to row 0)."""
+    forward differences (row T-1 meaningless: it wraps around to row 0), lowest foot-box
+    corner height (T,) (:func:`lowest_sole_z`)."""
     off = S.rest_offsets(scale)
 
     @jax.jit
@@ -152,9 +153,21 @@ def _kinematics_kernel(scale: float):
         nxt = lambda x: jnp.roll(x, -1, axis=0)  # noqa: E731
         ang_w = R.quat_to_axis_angle(R.quat_mul(nxt(glob), R.quat_conj(glob))) * FPS
         ang_l = R.quat_to_axis_angle(R.quat_mul(R.quat_conj(rot[:, 0]), nxt(rot[:, 0]))) * FPS
-        return rot, pos, glob, hinge, ang_w, ang_l
+        return rot, pos, glob, hinge, ang_w, ang_l, lowest_sole_z(pos, glob, scale)
 
     return kernel
+
+
+def lowest_sole_z(joints, global_quats, scale: float):
+    """Height of the lowest corner of the model's foot boxes (humanoid.sole_points) in each
+    frame of a pose (jit-able). joints: (T, 22, 3); global_quats: (T, 22, 4) -> (T,) m."""
+    pts = jnp.asarray(H.sole_points(scale))                           # (4 bodies, 4 corners, 3)
+    fj = list(H.FOOT_JOINTS)
+    q = jnp.asarray(global_quats, jnp.float32)[:, fj, None, :]        # (T, 4, 1, 4)
+    q = jnp.broadcast_to(q, q.shape[:2] + (pts.shape[1], 4))
+    world = R.quat_rotate(q, jnp.broadcast_to(pts, q.shape[:3] + (3,)))
+    z = world[..., 2] + jnp.asarray(joints, jnp.float32)[:, fj, 2][..., None]
+    return z.reshape(z.shape[0], -1).min(-1)
 
 
 def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray,
@@ -175,12 +188,12 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
         f = int(np.argmax(np.abs(norms - 1).max(-1)))
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: rotations are not unit "
                                 f"quaternions at frame {f}")
-    rot, pos, glob, hinge, ang_w, ang_l = call_bucketed(_kinematics_kernel(float(scale)),
+    rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(_kinematics_kernel(float(scale)),
                                                         rot, root.astype(np.float32))
-    # floor: the model's feet differ from the capture's; put the lowest toe joint on z = 0 in
-    # the clip's 10th-percentile frame (exactly 0 shift for clips made on the model's skeleton)
+    # floor: the model's feet differ from the capture's; put the lowest corner of the model's
+    # foot boxes (posed by the clip) on z = 0 in the clip's 10th-percentile frame
     pos = pos.copy()
-    pos[..., 2] -= np.percentile(pos[:, list(_TOES), 2].min(-1), 10)
+    pos[..., 2] -= np.percentile(low, 10)
     dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]).astype(np.float64))) * FPS  # wrapped
     hinge_vel = np.concatenate([dh, dh[-1:]], 0).astype(np.float32)
     ang_w = np.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)

@@ -14,8 +14,9 @@ the wrong motion -- the paper's "huge observation noise via mismatching"). ``inf
 reference frame the humanoid is on.
 
 ``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
-reference frame's* hinge targets: ``ctrl = humanoid.hinge_targets(ref[t+1]) +
-config.action_scale * action`` (radians; the actuators clip ctrl to the joint ranges); 4 MJX
+reference frame's* hinge targets: ``ctrl = humanoid.pd_targets(qpos[7:], ref[t+1],
+config.action_scale * action)`` (radians, each the angle nearest the current hinge angle; the
+hinges are unlimited, see ``humanoid.JOINT_LIMITS``); 4 MJX
 substeps (``lax.fori_loop``), and ``t <- t+1``. The env reads the humanoid through
 :func:`kinematics_of` (positions/rotations current, velocities from the last substep).
 Reward and termination compare the humanoid with ``ref[t]``; the observation's goal is ``ref[t+1]``.
@@ -125,6 +126,7 @@ class EnvConfig:
     eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
     eval_threshold: float = 0.5         # m
     action_scale: float = 0.3           # rad per unit action around the reference targets
+    pd_velocity_lead: bool = True       # PD tracks the reference's hinge velocities (pd_targets)
     actor_noise_std: float = 0.01       # m, Gaussian noise on the observed real actor
     mismatch_prob: float = 0.1          # P(predicted actor from another clip/time)
     # reward
@@ -396,8 +398,11 @@ class TrackingEnv(brax_base.Env):
         cfg, lib, info = self.cfg, self.lib, state.info
         t = info["t"] + 1
         ref = ML.frame(lib, info["clip"], t)
-        ctrl = H.hinge_targets(ref.local_quats) + cfg.action_scale * jnp.clip(action, -1.0, 1.0)
-        data = state.pipeline_state.replace(ctrl=ctrl)
+        data = state.pipeline_state
+        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats,
+                            cfg.action_scale * jnp.clip(action, -1.0, 1.0),
+                            ref.hinge_vel if cfg.pd_velocity_lead else None)
+        data = data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
         power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
         sim = kinematics_of(data, cfg.scale)

@@ -29,8 +29,8 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
    predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
    frame n-1 (as in training, where the observation pairs the humanoid with the actor of its own
-   frame); deterministic policy action; ``ctrl = hinge_targets(ref[n]) + action_scale *
-   clip(action)``; ``SUBSTEPS`` MJX steps (``lax.fori_loop``). The simulated joints are the
+   frame); deterministic policy action; ``ctrl = pd_targets(qpos[7:], ref[n], action_scale *
+   clip(action))``; ``SUBSTEPS`` MJX steps (``lax.fori_loop``). The simulated joints are the
    reactor of frame n (in warm-up the humanoid's own standing pose, pelvis at
    ``humanoid.standing_root_height``). ``use_physics=False``: the reactor is the kinematic plan
    frame (the same code path without the tracker; for evaluation against the physics rows).
@@ -85,7 +85,6 @@ NJ = S.NUM_JOINTS
 FPS = 30.0
 WARMUP_DISTANCE = 1.2       # m, as planner.online.WARMUP_DISTANCE
 FLOOR_SHIFT_MAX = 0.15      # m: a plan's floor correction is clipped to +-this (garbage plans)
-_TOES = (10, 11)
 
 
 # --------------------------------------------------------------------------------------------
@@ -124,8 +123,8 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
     reactor_rot: (k, 22, 4) planned local rotations (joint 0 global).
     Joints and global rotations are forward kinematics with the humanoid's bone offsets
     (``skeleton.rest_offsets(scale)``), so the reference is reachable by the model; ``floor``:
-    the whole plan is shifted vertically so the lowest toe joint of its 10th-percentile frame is
-    on z = 0 (clipped to +-FLOOR_SHIFT_MAX). Velocities: forward differences (frame t -> t+1, the
+    the whole plan is shifted vertically so the lowest corner of the model's foot boxes in its
+    10th-percentile frame is on z = 0 (as envs.motion_lib does) (clipped to +-FLOOR_SHIFT_MAX). Velocities: forward differences (frame t -> t+1, the
     last frame repeats the previous one's), angular velocities from consecutive rotations.
     -> Frame with a leading k axis (actor fields: zeros; present True).
     """
@@ -133,7 +132,7 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
     root = jnp.asarray(reactor, jnp.float32)[:, 0]
     pos, glob = S.forward_kinematics(rot, root, S.rest_offsets(scale))
     if floor:
-        low = jnp.min(pos[:, list(_TOES), 2], axis=-1)
+        low = ML.lowest_sole_z(pos, glob, scale)
         lim = FLOOR_SHIFT_MAX * scale
         shift = jnp.clip(jnp.percentile(low, 10.0), -lim, lim)
         pos = pos - jnp.array([0.0, 0.0, 1.0]) * shift
@@ -253,7 +252,9 @@ class TrackerPhysics:
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         action = act(self.networks, tracker_params, obs)
         action = jnp.where(jnp.isfinite(action), action, 0.0)
-        ctrl = H.hinge_targets(ref.local_quats) + cfg.action_scale * jnp.clip(action, -1.0, 1.0)
+        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats,
+                            cfg.action_scale * jnp.clip(action, -1.0, 1.0),
+                            ref.hinge_vel if cfg.pd_velocity_lead else None)
         data = data.replace(ctrl=ctrl.astype(data.ctrl.dtype))
         data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
         joints = self.joints(data)

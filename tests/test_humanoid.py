@@ -50,9 +50,7 @@ def test_compiles_with_24_bodies_and_index_maps(model):
             act = H.ACTUATOR_OF_JOINT[j, a]
             assert m.actuator_trnid[act, 0] == jid          # actuator k drives qpos[7 + k]
             assert H.ACTUATOR_JOINT[act] == j and H.ACTUATOR_AXIS[act] == a
-            lo, hi = m.jnt_range[jid]
-            assert m.jnt_limited[jid] and lo < 0 <= hi + 1e-9 and hi - lo > np.deg2rad(15)
-            np.testing.assert_allclose(m.actuator_ctrlrange[act], m.jnt_range[jid])
+            assert not m.jnt_limited[jid] and not m.actuator_ctrllimited[act]  # JOINT_LIMITS off
     np.testing.assert_array_equal(np.sort(H.QPOS_OF_JOINT[1:].ravel()), 7 + np.arange(63))
     np.testing.assert_array_equal(H.QPOS_OF_JOINT[list(H.HINGED_JOINTS)].ravel(), 7 + np.arange(63))
 
@@ -279,3 +277,53 @@ def test_stands_under_pd_in_mjx(model):
     jp = np.asarray(H.joint_positions(dN))
     assert jp.shape == (22, 3)
     np.testing.assert_allclose(jp[[10, 11], 2], 0.0, atol=0.01)
+
+
+def test_joint_limits_option():
+    """With joint_limits=True the hinges and actuator targets are limited to JOINT_RANGES."""
+    m = H.build_model(1.0, joint_limits=True)
+    for j in range(1, S.NUM_JOINTS):
+        for a, ax in enumerate(H.AXES):
+            jid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{S.JOINT_NAMES[j]}_{ax}")
+            lo, hi = m.jnt_range[jid]
+            assert m.jnt_limited[jid] and lo < 0 <= hi + 1e-9 and hi - lo > np.deg2rad(15)
+            np.testing.assert_allclose(lo, H.JOINT_RANGES[j, a, 0], atol=1e-6)
+            np.testing.assert_allclose(m.actuator_ctrlrange[H.ACTUATOR_OF_JOINT[j, a]], [lo, hi])
+
+
+def test_pd_targets_wrap_and_lead():
+    """Targets are the reference angles nearest the current ones (2 pi wraps), plus the
+    residual, plus PD_LEAD * hinge velocity clipped to PD_LEAD_MAX."""
+    ang = np.zeros(63, np.float32)
+    ang[0], ang[5] = np.pi - 0.1, 0.3                  # first hinge near +pi
+    lq = np.zeros((22, 4), np.float32)
+    lq[:, 0] = 1.0
+    hq = np.asarray(H.hinge_angles_to_quats(ang.reshape(21, 3)))
+    lq[list(H.HINGED_JOINTS)] = hq
+    cur = np.zeros(63, np.float32)
+    cur[0] = -np.pi + 0.05                             # just across -pi: 0.15 rad away, not 2pi - 0.15
+    t = np.asarray(H.pd_targets(cur, lq))
+    np.testing.assert_allclose(t[0], -np.pi - 0.1, atol=1e-5)
+    np.testing.assert_allclose(t[5], 0.3, atol=1e-5)
+    vel = np.zeros(63, np.float32)
+    vel[5], vel[6] = 2.0, -40.0
+    t2 = np.asarray(H.pd_targets(cur, lq, 0.05, vel))
+    np.testing.assert_allclose(t2[5], 0.3 + 0.05 + H.PD_LEAD * 2.0, atol=1e-5)
+    np.testing.assert_allclose(t2[6], t[6] + 0.05 - H.PD_LEAD_MAX, atol=1e-5)
+    # kp (ctrl - q) - kv qd == kp (q_ref - q) + kv (qd_ref - qd) with kv / kp = PD_LEAD
+    np.testing.assert_allclose(H.PD_GAINS[1:, 1] / H.PD_GAINS[1:, 0], H.PD_LEAD)
+
+
+def test_sole_points_are_the_foot_box_bottoms(model):
+    """sole_points are the bottom corners of the foot geoms: in the rest pose standing on the
+    floor (default_qpos) MuJoCo puts them all on z = 0."""
+    d = mujoco.MjData(model)
+    d.qpos[:] = H.default_qpos(model)
+    mujoco.mj_kinematics(model, d)
+    pts = H.sole_points(1.0)
+    for k, j in enumerate(H.FOOT_JOINTS):
+        b = H.BODY_OF_JOINT[j]
+        world = d.xpos[b] + pts[k] @ d.xmat[b].reshape(3, 3).T
+        np.testing.assert_allclose(world[:, 2], 0.0, atol=1e-5)
+        g = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f"{S.JOINT_NAMES[j]}_geom")
+        np.testing.assert_allclose(world.mean(0)[:2], d.geom_xpos[g][:2], atol=1e-5)

@@ -76,7 +76,8 @@ def test_reference_from_plan_equals_motion_lib():
         if f == "global_quats":
             a = a * np.sign(a[..., :1] * b[..., :1] + 1e-12)
         np.testing.assert_allclose(a, b, atol=2e-4, err_msg=f)
-    assert abs(float(np.percentile(np.asarray(ref.joints)[:, [10, 11], 2].min(-1), 10))) < 1e-5
+    low = np.asarray(ML.lowest_sole_z(ref.joints, ref.global_quats, 1.0))   # the foot boxes' floor
+    assert abs(float(np.percentile(low, 10))) < 1e-5
     # velocity of a slide at 0.8 m/s along x, 0.1 along y: hand value
     np.testing.assert_allclose(np.asarray(ref.root_vel)[:, :2], [[0.8, 0.1]] * 24, atol=1e-3)
 

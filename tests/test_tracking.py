@@ -98,6 +98,8 @@ def test_motion_lib_layout_and_lookups(lib):
     assert np.all(ts >= 0) and np.all(ts < lengths[cs] - 1 + 1e-9)
     # the reference is the model's FK: the standing clip has its soles (toe joints) on z = 0
     np.testing.assert_allclose(np.asarray(lib.joints[0, [10, 11], 2]), 0.0, atol=1e-5)
+    np.testing.assert_allclose(np.asarray(ML.lowest_sole_z(lib.joints[:1], lib.global_quats[:1],
+                                                           1.0)), 0.0, atol=1e-5)
 
 
 def test_motion_lib_velocities(lib):
@@ -157,8 +159,12 @@ def test_motion_lib_from_a_real_cmu_capture():
     # retargeted onto the model's legs: pelvis at about the model's standing height, the feet
     # on the floor (lowest toe joint ~0 in most frames), a walking pace
     assert abs(np.median(j[:, 0, 2]) - H.standing_root_height()) < 0.1
-    lowest = j[:, [10, 11], 2].min(-1)
-    assert abs(np.percentile(lowest, 10)) < 1e-4 and np.median(lowest) < 0.05
+    # on the floor by the model's own foot boxes: their lowest corner on z = 0 in the
+    # 10th-percentile frame (the capture's ankles sit lower over the toes than the model's, so
+    # toe-joint flooring left the heels 2-9 cm under the floor and PD tracking dragged them)
+    sole = np.asarray(ML.lowest_sole_z(lb.joints, lb.global_quats, 1.0))
+    assert abs(np.percentile(sole, 10)) < 1e-4 and np.median(sole) < 0.05
+    assert np.percentile(j[:, [10, 11], 2].min(-1), 10) > 0.0
     speed = np.linalg.norm(np.asarray(lb.root_vel)[:, :2], axis=-1).mean()
     assert 0.5 < speed < 2.5, speed
     # the reference's pose follows the capture's (IK rotations): heading agrees

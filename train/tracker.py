@@ -103,7 +103,7 @@ def cmu_libraries(cmu_dir: str, holdout: tuple[str, ...], scale: float, cache_di
     root = Path(cmu_dir) if cmu_dir else None
     if root is None or not root.is_dir():
         return None, None
-    want = {"holdout": sorted(holdout), "scale": float(scale)}
+    want = {"holdout": sorted(holdout), "scale": float(scale), "version": ML.LIB_VERSION}
     if (root / "key.json").exists():
         got = json.loads((root / "key.json").read_text())
         if {k: got.get(k) for k in want} != want:

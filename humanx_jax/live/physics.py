@@ -7,7 +7,7 @@ cross-faded after a plan switch; joint positions only) and the actor as received
 turns the target into a tracking reference frame the way the interaction step does for a plan --
 local rotations by inverse kinematics (``data.ik.rotations_from_positions``), forward kinematics
 with the humanoid's bone offsets from the target's pelvis, the floor correction (here a running
-estimate: an exponential average of the reference's lowest toe height, time constant
+estimate: an exponential average of the reference's lowest foot-box corner height, time constant
 ``FLOOR_TAU`` frames, clipped like the plan's) -- with velocities by backward finite differences
 against the previous frame's reference (the loop gives no future frames). The real actor is the
 observation's actor and, as the loop keeps no predicted actor per frame, its predicted actor too.
@@ -31,7 +31,6 @@ from humanx_jax.interaction import (FLOOR_SHIFT_MAX, TrackerPhysics, standing_re
                                     tracker_physics)
 
 FLOOR_TAU = 30.0   # frames: time constant of the running floor estimate
-_TOES = (10, 11)
 
 
 @struct.dataclass
@@ -40,7 +39,7 @@ class StepperState:
     prev_joints: jax.Array    # (22, 3) previous reference joints
     prev_glob: jax.Array      # (22, 4) previous reference global rotations
     prev_target: jax.Array    # (22, 3) previous (finite) target
-    floor: jax.Array          # () running toe height of the reference (m)
+    floor: jax.Array          # () running lowest foot-box corner height of the reference (m)
     last_good: jax.Array      # (22, 3) last output (finite)
     first: jax.Array          # () bool: no previous reference yet
     events: jax.Array         # () int32 resets
@@ -49,13 +48,13 @@ class StepperState:
 def reference_from_target(target, prev_joints, prev_glob, floor, first, scale: float):
     """One tracking reference frame from a target pose. target: (22, 3) joints; prev_joints
     (22, 3), prev_glob (22, 4): the previous reference (for backward differences); floor: ()
-    running toe height; first: () bool. -> (Frame, new floor ())."""
+    running lowest foot-box corner height (motion_lib.lowest_sole_z); first: () bool. -> (Frame, new floor ())."""
     from humanx_jax.data.ik import rotations_from_positions
 
     rot = rotations_from_positions(target)
     pos, glob = S.forward_kinematics(rot, target[0], S.rest_offsets(scale))
     glob = R.quat_normalize(glob)
-    low = jnp.min(pos[list(_TOES), 2])
+    low = ML.lowest_sole_z(pos[None], glob[None], scale)[0]
     a = 1.0 / FLOOR_TAU
     floor = jnp.where(first, low, (1.0 - a) * floor + a * low)
     shift = jnp.clip(floor, -FLOOR_SHIFT_MAX * scale, FLOOR_SHIFT_MAX * scale)
