@@ -43,10 +43,15 @@ def network_factory(policy_hidden, value_hidden, distribution: str = "tanh_norma
     """``network_factory`` argument for ``brax.training.agents.ppo.train``."""
     if distribution not in ("tanh_normal", "normal"):
         raise ValueError(f"tracker distribution {distribution!r}: expected tanh_normal or normal")
+    # "normal": the mean head starts at zero, so the initial policy's mean action is 0 -- PD on
+    # the reference's own targets, the controller the residual policy refines -- and exploration
+    # is the learned std alone (Brax's default init gives random means of O(1) per action).
+    extra = dict(mean_kernel_init_fn=lambda: jax.nn.initializers.zeros) if distribution == "normal" else {}
     return functools.partial(ppo_networks.make_ppo_networks,
                              policy_hidden_layer_sizes=tuple(policy_hidden),
                              value_hidden_layer_sizes=tuple(value_hidden),
-                             distribution_type=distribution, init_noise_std=float(init_noise_std))
+                             distribution_type=distribution, init_noise_std=float(init_noise_std),
+                             **extra)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -146,3 +146,25 @@ def test_track_clips_standing_reference(small_tracker):
     assert roll["valid"][1, 20:].sum() == 0 and roll["valid"][0].all()
     m = tracking_metrics(roll)
     assert m["success_rate"] == 1.0 and m["mpjpe_g"] < 60.0, m
+
+
+def test_normal_policy_starts_as_pd_with_the_given_std():
+    """The "normal" distribution's mean head starts at zero (mean action 0 = PD on the
+    reference) and its std at init_noise_std; the deterministic action is 0 for any input."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.tracking import OBS_SIZE
+    from envs import humanoid as H
+    from humanx_jax import policy as P
+
+    nets = P.make_networks(OBS_SIZE, H.NUM_ACTUATORS, (16,), (16,), True, "normal", 0.3)
+    params = P.init_params(nets, OBS_SIZE, jax.random.PRNGKey(0))
+    obs = jax.random.normal(jax.random.PRNGKey(1), (5, OBS_SIZE)) * 3.0
+    mean, std = nets.policy_network.apply(params[0], params[1], obs)
+    np.testing.assert_array_equal(np.asarray(mean), 0.0)
+    np.testing.assert_allclose(np.asarray(std), 0.3, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(P.act(nets, params, obs)), 0.0)
+    # the rest of the network is initialised as usual (the gradient reaches the mean head)
+    g = jax.grad(lambda p: jnp.sum(nets.policy_network.apply(params[0], p, obs)[0] * obs[:, :63]))(params[1])
+    assert any(float(jnp.abs(x).max()) > 0 for x in jax.tree_util.tree_leaves(g))
