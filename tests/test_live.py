@@ -368,6 +368,31 @@ def test_disconnect_mid_stream_then_new_client(server, actor_clip):
     assert_finite_frames(r.frames)
 
 
+def test_new_streaming_client_starts_a_new_interaction(server, actor_clip):
+    """A client that takes over the stream gets its own interaction: the reactor warms up in
+    front of *its* actor (3 m away from the last client's), not where the old plans were."""
+    ws = connect(server.url)
+    stream(ws, actor_clip, 0, 45)                  # long enough for plans near actor A
+    ws.close()
+    time.sleep(0.3)
+    live = server.server.live
+    restarts = live.counts.get("restarts", 0)
+    shift = np.array([3.0, 0.0, 0.0])
+    moved = actor_clip + shift.astype(actor_clip.dtype)
+    with connect(server.url) as ws2:
+        r = Reader(ws2)
+        stream(ws2, moved, 0, 12, t0=50.0)
+        r.pump(0.2)
+    assert live.counts["restarts"] == restarts + 1
+    mine = [f for f in r.frames if f["actor"] is not None
+            and np.abs(np.asarray(f["actor"])[0, 0] - moved[:, 0, 0]).min() < 0.05]
+    assert len(mine) >= 5
+    for f in mine[:5]:   # no plan for B yet (h frames needed): B's warm-up pose, not A's plans
+        warm = warmup_pose(np.asarray(mine[0]["actor"], np.float32))
+        assert np.linalg.norm(np.asarray(f["reactor"])[0, :2] - warm[0, :2]) < 0.3
+    assert_finite_frames(r.frames)
+
+
 def test_oversized_and_malformed_messages(server, actor_clip):
     with connect(server.url) as ws:
         r = Reader(ws)

@@ -157,6 +157,21 @@ class LiveLoop:
                            "plan_nan": 0, "stepper_nan": 0, "actor_repeats": 0, "plan_errors": 0}
             self.last_error: str | None = None
 
+    def restart(self):
+        """Start a new interaction (a new actor took over the stream): forget both people's
+        histories, the plans and the warm-up pose, so the next actor frame starts a fresh
+        warm-up in front of that actor; frame numbers, counters and statistics carry on.
+        A plan still being computed for the old interaction is discarded (``generation``)."""
+        with self._lock:
+            self.actor_hist.clear()
+            self.reactor_hist.clear()
+            self.arrival_hist.clear()
+            self.plan = self.prev_plan = None
+            self.switch_n = self.next_plan_at = self.n
+            self.warm = None
+            self.generation += 1
+            self.counts["restarts"] = self.counts.get("restarts", 0) + 1
+
     def set_prompt(self, text: str | None):
         """Change the text prompt; the next plan starts at once with it."""
         with self._lock:

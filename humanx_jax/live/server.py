@@ -169,9 +169,12 @@ class LiveServer:
                 raise ProtocolError("no_stream", f"this server replays {self.source_name}; "
                                                  "actor frames are not accepted (start it "
                                                  "without --actor to stream)")
+            owned = self.stream.owner is c
             if not self.stream.claim(c):
                 raise ProtocolError("stream_busy", "another client is sending the actor stream; "
                                                    "frames from this client are ignored")
+            if not owned:   # a new actor: a new interaction, not the last client's continued
+                self.live.restart()
             result = self.stream.push(parse_actor(msg), arrival)
             if result == "out_of_order":
                 raise ProtocolError("out_of_order", f"actor.t={msg['t']} is older than the last "
