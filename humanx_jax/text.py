@@ -47,6 +47,7 @@ import json
 import math
 import os
 import re
+from collections import OrderedDict
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
@@ -67,6 +68,7 @@ INSTALL_HINT = (
 # Sequence-length buckets (tokens, special tokens included); max_length is always added.
 SEQ_BUCKETS = (16, 32, 64, 128, 256, 512)
 MAX_BATCH = 64   # encode() runs at most this many prompts per forward call
+EMBED_CACHE_SIZE = 4096   # prompts kept by TextEncoder.embed (least recently used dropped)
 _HUB_FILES = [
     "config.json", "*.safetensors", "model.safetensors.index.json", "tokenizer.json",
     "tokenizer_config.json", "vocab.txt", "special_tokens_map.json", "modules.json",
@@ -519,7 +521,7 @@ class TextEncoder:
         self.dim = spec.hidden
         self.seq_buckets = tuple(sorted({b for b in SEQ_BUCKETS if b < max_length} | {max_length}))
         self.forward_calls = 0
-        self._cache: dict[str, np.ndarray] = {}
+        self._cache: OrderedDict[str, np.ndarray] = OrderedDict()   # LRU, EMBED_CACHE_SIZE prompts
         self._zero = np.zeros(self.dim, np.float32)
         self._zero.setflags(write=False)
         module = BertEncoder(spec)
@@ -580,7 +582,8 @@ class TextEncoder:
         """The cached (dim,) float32 embedding of one prompt (read-only array).
 
         ``None``, ``""`` or whitespace only -> the zero vector (no text, for classifier-free
-        guidance). A prompt seen before returns the same array without running the model.
+        guidance). A prompt seen before returns the same array without running the model (the
+        ``EMBED_CACHE_SIZE`` most recently used prompts are kept).
         """
         if prompt is not None and not isinstance(prompt, str):
             raise TypeError(f"prompt must be a str or None, got {type(prompt).__name__}")
@@ -591,6 +594,10 @@ class TextEncoder:
             hit = self.encode([prompt])[0]
             hit.setflags(write=False)
             self._cache[prompt] = hit
+            while len(self._cache) > EMBED_CACHE_SIZE:
+                self._cache.popitem(last=False)
+        else:
+            self._cache.move_to_end(prompt)
         return hit
 
     def warmup(self) -> None:

@@ -130,6 +130,21 @@ def test_embed_cache_returns_same_array_without_rerunning(tiny):
     assert tiny.forward_calls == calls + 1     # encode() itself always runs the model
 
 
+def test_embed_cache_is_bounded_lru(tiny, monkeypatch):
+    """The prompt cache keeps the EMBED_CACHE_SIZE most recently used prompts (a live server
+    taking prompts from clients must not grow without bound)."""
+    from humanx_jax import text as T
+
+    monkeypatch.setattr(T, "EMBED_CACHE_SIZE", 2)
+    a, b, c = (tiny.embed(p) for p in ("wave back", "bow politely", "step aside"))
+    assert len(tiny._cache) == 2 and "wave back" not in tiny._cache
+    assert tiny.embed("bow politely") is b and tiny.embed("step aside") is c   # hits, no eviction
+    tiny.embed("bow politely")                     # most recent now: "step aside" goes next
+    tiny.embed("wave back")                        # a miss: recomputed, evicts "step aside"
+    assert set(tiny._cache) == {"bow politely", "wave back"}
+    np.testing.assert_allclose(tiny.embed("wave back"), a, atol=1e-6)
+
+
 def test_no_text_is_the_zero_vector(tiny):
     calls = tiny.forward_calls
     for prompt in (None, "", "   "):
