@@ -137,7 +137,8 @@ def write_report(table_dir, report_dir, command: str | None = None, videos: bool
              f"{ev['iv_every']}th frame",
              "", "## Commands", "", "```bash", cmd, "```", "",
              "## Time", "",
-             f"This run: {result['seconds']:.0f} s. Training (all models, summed over resumed "
+             f"Wall time, all {len(result.get('runs', [None]))} invocation(s) of the table "
+             f"together: {result['seconds']:.0f} s. Training (all models, summed over resumed "
              f"runs): {result['train_seconds']:.0f} s; evaluation: {result['eval_seconds']:.0f} s.",
              "", "| row | model folder | training s | evaluation s |", "| --- | --- | --- | --- |"]
     for n, i in info.items():

@@ -636,8 +636,11 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
                          "device": ", ".join(sorted({device} | {i["device"] for i in info.values()
                                                               if "device" in i})),
                          "jax": jax.__version__, "evaluator": inputs.evaluator_name},
-              "train_seconds": train_s, "eval_seconds": eval_s,
-              "seconds": time.time() - t_start}
+              "train_seconds": train_s, "eval_seconds": eval_s}
+    # every invocation of this table (a --resume or --report run adds one): command and wall time
+    prev = (_read_json(out / "table.json") or {}).get("runs", []) if resume else []
+    result["runs"] = prev + [{"command": command, "seconds": time.time() - t_start}]
+    result["seconds"] = sum(r["seconds"] for r in result["runs"])   # all invocations together
     result["complete"] = all(i["status"] != "pending" for i in info.values())
     _write_json(out / "table.json", result)
     (out / "table.md").write_text(markdown_table(result) + "\n")

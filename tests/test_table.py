@@ -225,7 +225,12 @@ def test_tiny_table_end_to_end_resume_and_report(tmp_path):
     assert {n: (out / info[n]["model_dir"] / "checkpoints").stat().st_mtime_ns
             for n in names[1:4]} == ckpts
     assert (out / "table.md").read_text() == table_md
-    assert json.loads((out / "table.json").read_text())["rows"] == res["rows"]
+    final = json.loads((out / "table.json").read_text())
+    assert final["rows"] == res["rows"]
+    # every invocation is recorded (0.001-s first run, the run, the resume): wall time summed
+    assert len(final["runs"]) == 3 and all("--resume" in r["command"] for r in final["runs"][1:])
+    assert abs(final["seconds"] - sum(r["seconds"] for r in final["runs"])) < 1e-6
+    assert final["seconds"] >= res["seconds"]
 
     # The report: markdown with card, commands, times, the table; plots; one side-by-side video.
     import imageio.v3 as iio
