@@ -6,7 +6,8 @@ aligned with the world (the skeleton's rest pose is a T-pose with identity local
 a project joint's local rotation maps straight onto its body's three hinges.
 
 - Root: a free joint at the pelvis. Every other project joint: three hinges about the body's
-  x, y, z axes (x forward, y left, z up in the rest pose), with ranges; 21 x 3 = 63 hinges.
+  x, y, z axes (x forward, y left, z up in the rest pose); 21 x 3 = 63 hinges, unlimited by
+  default (``JOINT_LIMITS``; anatomical ranges in ``JOINT_RANGES``).
 - Actuators: one position actuator per hinge (63), PD gains in the PHC range (legs 800/80,
   torso 1000/100, collars/arms/neck/head 500/50, wrists 300/30 at scale 1), in qpos order, so
   ``ctrl`` = target hinge angles = ``qpos[7:]`` of the target pose.
@@ -488,7 +489,7 @@ def qpos_from_pose(local_quats, root_pos):
     local_quats: (..., 22, 4) local joint rotations (joint 0: global root orientation).
     root_pos: (..., 3) pelvis position in world.
     -> (..., 7 + 63): root position, root quaternion, hinge angles in qpos order. Hinge angles
-    are not clipped to the joint ranges (position actuators clip their targets).
+    are not clipped to the joint ranges.
     """
     q = jnp.asarray(local_quats)
     ang = quats_to_hinge_angles(q[..., list(HINGED_JOINTS), :])        # (..., 21, 3)

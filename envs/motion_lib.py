@@ -19,8 +19,9 @@ A :class:`MotionLib` holds F frames of C clips, concatenated (clip c is rows
 
 Retargeting: a clip is played on a model of scale ``s_model`` by scaling the whole scene (the
 reactor's root trajectory and the actor) about the world origin by :func:`scene_scale`, the
-model's leg length (hip-knee-ankle) over the reactor's measured one; the floor (z = 0, the toe
-joints of a planted foot) stays the floor. The reference then uses the model's own bones.
+model's leg length (hip-knee-ankle) over the reactor's measured one. The reference then uses
+the model's own bones, and each clip is shifted vertically so the lowest corner of the model's
+foot boxes (:func:`lowest_sole_z`) is on z = 0 in its 10th-percentile frame.
 
 Builders: :func:`from_interactions` (synthetic set and planner outputs -- the same
 ``Interaction`` container, planner outputs optionally with the planner's predicted actor),
@@ -189,7 +190,7 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: rotations are not unit "
                                 f"quaternions at frame {f}")
     rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(_kinematics_kernel(float(scale)),
-                                                        rot, root.astype(np.float32))
+                                                             rot, root.astype(np.float32))
     # floor: the model's feet differ from the capture's; put the lowest corner of the model's
     # foot boxes (posed by the clip) on z = 0 in the clip's 10th-percentile frame
     pos = pos.copy()
