@@ -124,7 +124,8 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
     Joints and global rotations are forward kinematics with the humanoid's bone offsets
     (``skeleton.rest_offsets(scale)``), so the reference is reachable by the model; ``floor``:
     the whole plan is shifted vertically so the lowest corner of the model's foot boxes in its
-    10th-percentile frame is on z = 0 (as envs.motion_lib does) (clipped to +-FLOOR_SHIFT_MAX). Velocities: forward differences (frame t -> t+1, the
+    10th-percentile frame is on z = 0, as envs.motion_lib does (the shift clipped to
+    +-FLOOR_SHIFT_MAX). Velocities: forward differences (frame t -> t+1, the
     last frame repeats the previous one's), angular velocities from consecutive rotations.
     -> Frame with a leading k axis (actor fields: zeros; present True).
     """

@@ -46,7 +46,8 @@ def network_factory(policy_hidden, value_hidden, distribution: str = "tanh_norma
     # "normal": the mean head starts at zero, so the initial policy's mean action is 0 -- PD on
     # the reference's own targets, the controller the residual policy refines -- and exploration
     # is the learned std alone (Brax's default init gives random means of O(1) per action).
-    extra = dict(mean_kernel_init_fn=lambda: jax.nn.initializers.zeros) if distribution == "normal" else {}
+    extra = (dict(mean_kernel_init_fn=lambda: jax.nn.initializers.zeros)
+             if distribution == "normal" else {})
     return functools.partial(ppo_networks.make_ppo_networks,
                              policy_hidden_layer_sizes=tuple(policy_hidden),
                              value_hidden_layer_sizes=tuple(value_hidden),

@@ -48,7 +48,8 @@ class StepperState:
 def reference_from_target(target, prev_joints, prev_glob, floor, first, scale: float):
     """One tracking reference frame from a target pose. target: (22, 3) joints; prev_joints
     (22, 3), prev_glob (22, 4): the previous reference (for backward differences); floor: ()
-    running lowest foot-box corner height (motion_lib.lowest_sole_z); first: () bool. -> (Frame, new floor ())."""
+    running lowest foot-box corner height (motion_lib.lowest_sole_z); first: () bool.
+    -> (Frame, new floor ())."""
     from humanx_jax.data.ik import rotations_from_positions
 
     rot = rotations_from_positions(target)
