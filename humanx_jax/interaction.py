@@ -15,9 +15,9 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    reactor (frames n-h .. n-1; in physics mode the *simulated* reactor) and plans frames
    n .. n+k-1 of both people. The plan's reactor rotations (local; joint 0 global) become the
    tracking reference (:func:`reference_from_plan`): forward kinematics with the humanoid's own
-   bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest toe put on
-   the floor as ``envs.motion_lib`` does for clips, velocities by forward finite differences
-   inside the plan -- so the reference is what the tracker was trained on. Plan i samples its
+   bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest corner of
+   the model's foot boxes put on the floor as ``envs.motion_lib`` does for clips, velocities
+   by forward finite differences inside the plan -- so the reference is what the tracker was trained on. Plan i samples its
    noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s window i, so the kinematic mode
    with ``replan_every = k`` is Algorithm 1 exactly); a non-finite plan is replaced by holding
    the current target (``plan_bad``).
@@ -415,8 +415,8 @@ class InteractionSystem:
         planner's joints; the warm-up pose before the first plan), target (22, 3) the tracking
         reference joints, pred_actor (22, 3), qpos (70,) (physics; zeros otherwise),
         replanned, plan_bad, warmup, reset, actor_bad, plan_exhausted () bool, plan_age ()
-        int32 (frames since the plan's frame 0; -1 before the first plan), events () int32 (resets so far), error () m (mean joint
-        distance reactor - target).
+        int32 (frames since the plan's frame 0; -1 before the first plan), events () int32
+        (resets so far), error () m (mean joint distance reactor - target).
         """
         object.__setattr__(self, "traces", self.traces + 1)   # counts traces (jit compiles)
         text = jnp.asarray(text_embedding, jnp.float32)

@@ -102,7 +102,8 @@ def bench_train(cfg, epochs: int = 2) -> dict:
     seen = []
     kw = ppo_kwargs(tc, ecfg.episode_length)
     kw["run_evals"] = False
-    ppo.train(environment=env, num_timesteps=epoch * epochs, num_evals=epochs + 1, seed=0, progress_fn=lambda s, m: seen.append((s, time.time(), dict(m))), **kw)
+    ppo.train(environment=env, num_timesteps=epoch * epochs, num_evals=epochs + 1, seed=0,
+              progress_fn=lambda s, m: seen.append((s, time.time(), dict(m))), **kw)
     sps = [float(m["training/sps"]) for _, _, m in seen if "training/sps" in m]
     # the first epoch's time includes the compile: subtract one steady epoch from it
     first_s = seen[0][1] - t0

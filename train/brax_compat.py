@@ -32,8 +32,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 # The mesh axis is named like brax's own pmap axis (``_PMAP_AXIS_NAME = 'i'`` in its ppo, sac and
 # apg trainers): a pmap output is sharded over a mesh named after the pmap's axis, and jit keys
 # its cache on input shardings, so arrays placed here under another name made every later call
-# that mixes them with pmap outputs compile again (seen: Brax's evaluator recompiled at every
-# evaluation, 63 s each on an H100, and the second training epoch recompiled).
+# that mixes them with pmap outputs compile again (seen on the CPU: Brax's evaluator recompiled
+# at every evaluation and training epochs more than once; the ~63-s evaluations on an H100 stayed
+# after this fix, so they have another cause -- benchmarks/NOTES.md).
 _REPLICATED_AXIS = "i"
 _SHARDED_AXIS = "i"
 
