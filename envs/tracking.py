@@ -77,8 +77,15 @@ divides ``*_per_step`` sums by the episode length), ``actor_contacts`` (reactor 
 within ``contact_distance`` of the actor's bone segments: a cheap interpenetration proxy),
 and ``r_phc``, ``w``, ``r_root``.
 
-Note on brax's ``AutoResetWrapper``: it resets a finished env to the state its episode started
-from (not a new clip); clip variety comes from the number of parallel envs.
+Episodes and Brax's wrappers: ``AutoResetWrapper`` resets a finished env by restoring the
+``pipeline_state`` and ``obs`` its episode started from -- not ``info``. So on a step that ends
+the episode (failure, clip end, or ``episode_length`` steps: ``EpisodeWrapper``'s cap, which the
+env cannot see) the env itself returns the episode's first ``info`` (reference time back to the
+start frame, success 1) when ``restart_on_done`` is set. Without this the reference time ran on
+after the first reset while the body went back to the start pose, and every later episode failed
+on its first step. New clips and start frames come from Brax's ``num_resets_per_eval``
+(``tracker.resets_per_epoch``) and the number of parallel envs. Whole-clip evaluation
+(``eval.tracking``) steps the env without the wrappers and sets ``restart_on_done`` False.
 """
 
 from __future__ import annotations
@@ -122,6 +129,7 @@ class EnvConfig:
 
     scale: float = 1.0                  # humanoid body scale (must equal the library's)
     episode_length: int = 300           # control steps (brax's EpisodeWrapper truncates)
+    start_min_remaining: int = 60       # random starts leave >= this many frames of the clip
     termination_distance: float = 0.25  # m, any joint (training)
     eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
     eval_threshold: float = 0.5         # m
@@ -144,6 +152,9 @@ class EnvConfig:
     root_radius: float = 0.4            # m
     actor_aware: bool = True            # False: reward = r_phc only
     contact_distance: float = 0.1       # m, actor-contact proxy metric
+    # an episode-ending step returns the episode's first info (Brax's AutoResetWrapper restores
+    # only pipeline_state and obs; see the module docstring). False: info runs on (whole clips).
+    restart_on_done: bool = True
     # reset: run MJX kinematics on the initial qpos (pipeline_state fully valid, obs from the
     # simulated bodies). False: skip it (a cheaper reset graph, ~12 s less XLA compile on CPU);
     # the reset obs is then computed from the reference frame the humanoid is placed on, and
@@ -391,7 +402,7 @@ class TrackingEnv(brax_base.Env):
 
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
-        clip, start = ML.sample(self.lib, k1)
+        clip, start = ML.sample(self.lib, k1, self.cfg.start_min_remaining)
         return self.reset_to(k2, clip, start)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
@@ -421,6 +432,10 @@ class TrackingEnv(brax_base.Env):
 
         obs = self._obs(info, sim, real, pred, ref.present)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
+        if cfg.restart_on_done:   # the wrapper puts the first pipeline_state/obs back: match them
+            ends = (done > 0) | (t - info["start"] >= cfg.episode_length)
+            info = {**info, "t": jnp.where(ends, info["start"], t),
+                    "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32)}
         reward = jnp.where(finite, reward, 0.0)
         metrics = dict(state.metrics)   # keep keys wrappers added (Brax's EvalWrapper: reward)
         metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),

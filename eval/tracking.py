@@ -42,7 +42,7 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     from envs import tracking as TR
 
     base = env_cfg or TR.EnvConfig(**tracker.env_config)
-    cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0,
+    cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0, restart_on_done=False,
                               mismatch_prob=1.0 if mismatch else 0.0)
     env = TR.TrackingEnv(lib, cfg)
     lengths = np.asarray(lib.lengths)

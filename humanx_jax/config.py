@@ -119,6 +119,8 @@ class TrackerConfig:
     total_steps: int = 50_000_000     # env steps over the whole run (all chunks)
     epoch_steps: int = 2_000_000      # env steps between checkpoints / log lines (rounded)
     eval_envs: int = 256             # held-out evaluation envs per epoch (0: no evaluation)
+    log_training_metrics: bool = True  # training episodes' length/fail/MPJPE, 4 rows per epoch
+    resets_per_epoch: int = 1         # Brax num_resets_per_eval: new clips/starts every epoch
     deterministic_eval: bool = True   # held-out evaluation with the policy's mean action
     devices: int = 0                  # local devices for PPO (0: all of them)
     seed: int = 0

@@ -368,6 +368,28 @@ def test_displaced_root_terminates(env, lib):
     assert set(s3.metrics) == set(s.metrics) and set(s3.info) == set(s.info)
 
 
+def test_episode_end_returns_the_first_info_for_brax_autoreset(env, lib):
+    """Brax's AutoResetWrapper restores only pipeline_state and obs on done: the env itself must
+    return the episode's first info (reference time, success), else every later episode starts
+    with its reference running ahead of the body and fails at once."""
+    e, reset_to, step = env
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(5))
+    d = s.pipeline_state
+    s2 = step(s.replace(pipeline_state=d.replace(qpos=d.qpos.at[0].add(0.3))), jnp.zeros(63))
+    assert float(s2.done) == 1.0 and float(s2.metrics["fail"]) == 1.0
+    assert int(s2.info["t"]) == 5 and float(s2.info["success"]) == 1.0
+    # what the wrapper then does, followed by one step: the second episode starts like the first
+    s3 = step(s2.replace(pipeline_state=s.pipeline_state, obs=s.obs, done=jnp.zeros(())),
+              jnp.zeros(63))
+    first = step(s, jnp.zeros(63))
+    assert int(s3.info["t"]) == 6 and float(s3.done) == 0.0
+    assert abs(float(s3.metrics["tracking_error_mm"]) - float(first.metrics["tracking_error_mm"])) < 1.0
+    # the clip's last frame ends the episode too, and restarts the reference time
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(88))
+    end = step(s, jnp.zeros(63))
+    assert float(end.done) == 1.0 and int(end.info["t"]) == 88
+
+
 def test_zero_action_standing_stays_alive_30_steps(env, lib):
     e, reset_to, step = env
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(0))

@@ -162,6 +162,8 @@ def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
                 max_grad_norm=tc.max_grad_norm, normalize_observations=tc.normalize_observations,
                 max_devices_per_host=tc.devices or None, deterministic_eval=tc.deterministic_eval,
                 num_eval_envs=max(tc.eval_envs, 1), run_evals=tc.eval_envs > 0,
+                log_training_metrics=bool(tc.log_training_metrics),
+                num_resets_per_eval=int(tc.resets_per_epoch),
                 network_factory=P.network_factory(tc.policy_hidden, tc.value_hidden,
                                                   tc.distribution, tc.init_noise_std))
 
@@ -176,9 +178,16 @@ def _scalar_metrics(step: int, metrics: dict) -> dict:
     for k, v in metrics.items():
         if np.ndim(v) == 0:
             out[k] = float(v)
-    if "eval/episode_fail" in out:
-        out["eval/success"] = 1.0 - out["eval/episode_fail"]
+    for part in ("eval", "episode"):
+        if f"{part}/fail" in out or f"{part}/episode_fail" in out:
+            out[f"{part}/success"] = 1.0 - out.get(f"{part}/episode_fail", out.get(f"{part}/fail"))
     return out
+
+
+def _is_training_episodes(metrics: dict) -> bool:
+    """Brax's ``log_training_metrics`` rows (keys ``episode/...``: the training episodes that
+    ended since the last row) as opposed to its per-epoch rows (``training/...``, ``eval/...``)."""
+    return any(k.startswith("episode/") for k in metrics)
 
 
 # ----------------------------------------------------------------------------- curves
@@ -190,20 +199,32 @@ def plot_curves(metrics_file: Path, out_png: Path) -> None:
     import matplotlib.pyplot as plt
 
     rows = [json.loads(x) for x in metrics_file.read_text().splitlines() if x.strip()]
-    rows = [r for r in rows if "eval/episode_reward" in r]
-    if not rows:
+    held = [r for r in rows if "eval/episode_reward" in r]
+    train = [r for r in rows if "episode/length" in r]
+    if not held and not train:
         return
-    x = np.array([r["env_steps"] for r in rows]) / 1e6
     fig, ax = plt.subplots(1, 3, figsize=(13, 3.6))
-    ax[0].plot(x, [r["eval/episode_reward"] / max(r.get("eval/avg_episode_length", 1.0), 1.0)
-                   for r in rows], "o-")
-    ax[0].set_title("held-out reward per step")
-    ax[1].plot(x, [r.get("eval/success", np.nan) for r in rows], "o-")
+
+    def curve(a, rs, fn, label):
+        if rs:
+            a.plot(np.array([r["env_steps"] for r in rs]) / 1e6, [fn(r) for r in rs], "o-",
+                   ms=3, label=label)
+
+    curve(ax[0], held, lambda r: r["eval/episode_reward"] / max(r.get("eval/avg_episode_length",
+                                                                      1.0), 1.0), "held out")
+    curve(ax[0], train, lambda r: r.get("episode/sum_reward", np.nan)
+          / max(r.get("episode/length", 1.0), 1.0), "training episodes")
+    ax[0].set_title("reward per step")
+    curve(ax[1], held, lambda r: r.get("eval/success", np.nan), "held out: success (0.5 m rule)")
+    curve(ax[1], train, lambda r: r.get("episode/length", np.nan)
+          / max(r.get("episode_length_cap", 300.0), 1.0), "training: episode length / cap")
     ax[1].set_ylim(0, 1.02)
-    ax[1].set_title("held-out episode success (0.5 m rule)")
-    ax[2].plot(x, [r.get("eval/episode_mpjpe_mm_per_step", np.nan) for r in rows], "o-")
-    ax[2].set_title("held-out MPJPE (mm)")
+    ax[1].set_title("success / episode length")
+    curve(ax[2], held, lambda r: r.get("eval/episode_mpjpe_mm_per_step", np.nan), "held out")
+    curve(ax[2], train, lambda r: r.get("episode/mpjpe_mm_per_step", np.nan), "training episodes")
+    ax[2].set_title("MPJPE (mm)")
     for a in ax:
+        a.legend(fontsize=7)
         a.set_xlabel("env steps (millions)")
         a.grid(alpha=0.3)
     fig.tight_layout()
@@ -285,6 +306,13 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
         now = time.time()
         row = _scalar_metrics(done_steps + step, metrics)
         row["wall_s"] = now - t_start
+        if _is_training_episodes(metrics):
+            # from inside the jitted training step (a host callback): log only -- no checkpoint,
+            # no stop (an exception raised here would surface as an XLA error)
+            row["episode_length_cap"] = ecfg.episode_length
+            with open(metrics_file, "a") as f:
+                f.write(json.dumps(row) + "\n")
+            return
         if step == 0:
             state["first_t"] = now
             row["compile_s"] = now - t_start
@@ -311,6 +339,7 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
         ppo.train(environment=env, num_timesteps=n_epochs * epoch, num_evals=n_epochs + 1,
                   eval_env=eval_env, seed=int(tc.seed) + done_steps // max(epoch, 1),
                   restore_params=restore, progress_fn=on_progress, policy_params_fn=on_params,
+                  training_metrics_steps=max(epoch // 4, per_step),
                   **ppo_kwargs(tc, ecfg.episode_length))
     except _StopChunk:
         stopped = True
