@@ -205,14 +205,17 @@ def sweep_ground_truth(test: dict, ev, seeds: int, iv_every: int, gt_cd: dict) -
 
 def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
               frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
-              progress: bool = True) -> dict:
-    """Evaluate a planner (or baseline) checkpoint on the built-in test split.
-    Returns {"rows", "config", "seconds"}."""
+              progress: bool = True, physics=None, tracker=None, replan_every: int = 10) -> dict:
+    """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
+    with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
+    MJX (:func:`physics_react_fn`). Returns {"rows", "config", "seconds"}; "config" holds the
+    seconds of each row too."""
     from eval.evaluator import Evaluator
-    from humanx_jax.react import ASSETS, default_planner_path
+    from humanx_jax.react import ASSETS, default_planner_path, use_physics
     from humanx_jax.text import TextEncoder
 
     t_start = time.time()
+    physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
     ev = Evaluator.load(evaluator or ASSETS / "evaluator")
     test = load_test_split(n_clips, data_seed, frames, max_clips)
@@ -220,16 +223,79 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     text = np.stack([enc.embed(t) for t in test["texts"]])
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
     gt_cd = cross_distance_reference(test["reactor"], test["actor"])
-    res = sweep_model(planner, params, stats, test, text, has, ev, seeds, iv_every, gt_cd,
-                      progress=progress)
-    name = "ours (kinematic)" if meta.get("kind") == "planner" else str(meta.get("kind"))
-    return {"rows": {"ground truth": sweep_ground_truth(test, ev, seeds, iv_every, gt_cd),
-                     name: res["metrics"]},
+    name = "ours" if meta.get("kind") == "planner" else str(meta.get("kind"))
+    rows = {"ground truth": sweep_ground_truth(test, ev, seeds, iv_every, gt_cd)}
+    seconds = {}
+    t0 = time.time()
+    rows[f"{name} (kinematic)"] = sweep_model(planner, params, stats, test, text, has, ev, seeds,
+                                              iv_every, gt_cd, progress=progress,
+                                              desc="kinematic seeds")["metrics"]
+    seconds["kinematic"] = time.time() - t0
+    if physics:
+        t0 = time.time()
+        react = physics_react_fn(planner, params, stats, test["actor"], text, has, tracker,
+                                 replan_every)
+        rows[f"{name} (physics)"] = sweep_model(planner, params, stats, test, text, has, ev, seeds,
+                                                iv_every, gt_cd, react_fn=react, progress=progress,
+                                                desc="physics seeds")["metrics"]
+        seconds["physics"] = time.time() - t0
+    return {"rows": rows,
             "config": {"clips": len(test["actor"]), "frames": frames, "seeds": seeds,
                        "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
                        "device": jax.devices()[0].device_kind,
-                       "planner": str(checkpoint or default_planner_path())},
+                       "planner": str(checkpoint or default_planner_path()),
+                       "physics": bool(physics), "replan_every": replan_every,
+                       "tracker": str(tracker) if physics else None,
+                       "row_seconds": seconds},
             "seconds": time.time() - t_start}
+
+
+def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | None:
+    """Why the physics sweep cannot run here (None: it can): the tracker checkpoint ``tracker``
+    (default: the shipped one) is missing, or the physics stack does not import."""
+    from humanx_jax.react import default_tracker_path
+
+    path = Path(tracker) if tracker else default_tracker_path()
+    if not path.exists():
+        return (f"needs a tracker checkpoint at {path} (train one with `humanx train tracker`, "
+                f"{hint})")
+    try:
+        from humanx_jax import interaction  # noqa: F401
+    except Exception as e:  # noqa: BLE001 - reported as the reason
+        return f"humanx_jax.interaction does not import here ({type(e).__name__}: {e})"
+    return None
+
+
+def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
+                     replan_every: int = 10):
+    """``seed -> (reactor (N, T, 22, 3), seconds per planner window)`` through the physics
+    tracker: ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
+    MJX) over all N test interactions at once, compiled once. actor: (N, T, 22, 3); text: (N, E);
+    has_text: (N,); tracker: a tracker checkpoint folder (default: the shipped one). The seconds
+    are the whole rollout's (planner + tracker + physics for every frame) divided by the number
+    of plans."""
+    from humanx_jax.interaction import InteractionSystem, tracker_physics
+    from humanx_jax.policy import load_tracker
+    from humanx_jax.react import default_tracker_path
+
+    trk = load_tracker(Path(tracker) if tracker else default_tracker_path())
+    system = InteractionSystem(model, tracker_physics(trk), replan_every=replan_every,
+                               use_physics=True)
+    p = system.params(params, stats, trk.params)
+    frames = actor.shape[1]
+    windows = max(1, len([n for n in range(frames) if system.is_replan_frame(n)]))
+    args = (p, jnp.asarray(actor, jnp.float32), jnp.asarray(text, jnp.float32),
+            jnp.asarray(has_text, jnp.float32))
+    # compiled ahead of time, so the seconds per window below exclude the compile
+    rollout = system.rollout_jit.lower(*args, jax.random.PRNGKey(0)).compile()
+
+    def react(seed):
+        t0 = time.perf_counter()
+        out = rollout(*args, jax.random.PRNGKey(seed))
+        reactor = np.asarray(jax.block_until_ready(out["reactor"]))
+        return reactor, (time.perf_counter() - t0) / windows
+
+    return react
 
 
 def _latency_batch1(planner, params, stats, actor, text, has, repeats: int = 20):
@@ -268,7 +334,9 @@ def markdown_table(result: dict) -> str:
 
 def cmd_eval(args):
     result = run_sweep(args.checkpoint, args.evaluator, args.n_clips, args.data_seed,
-                       args.frames, args.seeds, args.iv_every, args.max_clips)
+                       args.frames, args.seeds, args.iv_every, args.max_clips,
+                       physics=args.physics, tracker=args.tracker,
+                       replan_every=args.replan_every)
     table = markdown_table(result)
     print(table)
     print(json.dumps(result["config"]), f"({result['seconds']:.0f} s)")

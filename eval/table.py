@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
-import importlib.util
 import json
 import re
 import shlex
@@ -266,53 +265,18 @@ def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
 
 
 def physics_unavailable(row: RowSpec) -> str | None:
-    """Why a physics row cannot run here (None: it can)."""
-    if importlib.util.find_spec("humanx_jax.interaction") is None:
-        return "needs humanx_jax.interaction (the batched physics rollout), not in this tree"
-    from humanx_jax.react import default_tracker_path
+    """Why a physics row cannot run here (None: it can); see :func:`eval.sweep.physics_unavailable`."""
+    from eval import sweep
 
-    path = Path(row.tracker) if row.tracker else default_tracker_path()
-    if not path.exists():
-        return (f"needs a tracker checkpoint at {path} (train one with `humanx train tracker`, "
-                "or give the row a 'tracker' path)")
-    try:
-        from humanx_jax import interaction  # noqa: F401
-    except Exception as e:  # noqa: BLE001 - reported as the reason
-        return f"humanx_jax.interaction does not import here ({type(e).__name__}: {e})"
-    return None
+    return sweep.physics_unavailable(row.tracker or None, hint="or give the row a 'tracker' path")
 
 
 def physics_react_fn(row: RowSpec, model, params, stats, actor, text, has_text):
-    """``seed -> (reactor (N, T, 22, 3), seconds per planner window)`` through the physics
-    tracker: ``InteractionSystem.rollout`` (planner every ``row.replan_every`` frames, tracker
-    policy, MJX) over all N test interactions at once. actor: (N, T, 22, 3); text: (N, E);
-    has_text: (N,). The seconds are the whole rollout's (planner + tracker + physics for every
-    frame) divided by the number of plans."""
-    import jax
-    import jax.numpy as jnp
+    """:func:`eval.sweep.physics_react_fn` with the row's tracker and replanning interval."""
+    from eval import sweep
 
-    from humanx_jax.interaction import InteractionSystem, tracker_physics
-    from humanx_jax.policy import load_tracker
-    from humanx_jax.react import default_tracker_path
-
-    tracker = load_tracker(Path(row.tracker) if row.tracker else default_tracker_path())
-    system = InteractionSystem(model, tracker_physics(tracker), replan_every=row.replan_every,
-                               use_physics=True)
-    p = system.params(params, stats, tracker.params)
-    frames = actor.shape[1]
-    windows = max(1, len([n for n in range(frames) if system.is_replan_frame(n)]))
-    args = (p, jnp.asarray(actor, jnp.float32), jnp.asarray(text, jnp.float32),
-            jnp.asarray(has_text, jnp.float32))
-    # compiled ahead of time, so the seconds per window below exclude the compile
-    rollout = system.rollout_jit.lower(*args, jax.random.PRNGKey(0)).compile()
-
-    def react(seed):
-        t0 = time.perf_counter()
-        out = rollout(*args, jax.random.PRNGKey(seed))
-        reactor = np.asarray(jax.block_until_ready(out["reactor"]))
-        return reactor, (time.perf_counter() - t0) / windows
-
-    return react
+    return sweep.physics_react_fn(model, params, stats, actor, text, has_text,
+                                  tracker=row.tracker or None, replan_every=row.replan_every)
 
 
 # ----------------------------------------------------------------------------- running

@@ -147,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--iv-every", dest="iv_every", type=int, default=10,
                    help="interpenetration volume on every N-th frame (it is costly on a CPU)")
     p.add_argument("--max-clips", dest="max_clips", type=int, default=None)
+    p.add_argument("--physics", action=argparse.BooleanOptionalAction, default=None,
+                   help="also a row through the tracker and MJX (default: when a tracker "
+                        "checkpoint is present)")
+    p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
+    p.add_argument("--replan-every", dest="replan_every", type=int, default=10,
+                   help="physics row: frames between plans")
     p.add_argument("--json", default=None, help="write every number as JSON")
     p.add_argument("--report", default=None, help="write DIR/results.md")
     p.set_defaults(func=_lazy("eval.sweep:cmd_eval"))
