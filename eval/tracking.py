@@ -146,22 +146,31 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
 
 def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5) -> dict:
     """tracking_metrics of each named tracker on each named set of :func:`evaluation_sets`.
-    Trackers of one architecture share a compile per set (the reward, the only place the
-    actor-aware flag acts, is not used here)."""
+    Trackers of one architecture and env config share a compile per set (the reward, the only
+    place the actor-aware flag acts, is not used here)."""
     from envs import tracking as TR
 
     res = {name: {} for name in trackers}
     for set_name, (lib, opts) in sets.items():
-        runner = None
+        runners = {}
         for name, tracker in trackers.items():
             ecfg = TR.EnvConfig(**{**tracker.env_config, "actor_aware": False})
+            key = (_architecture(tracker), ecfg)
             t0 = time.time()
-            roll, runner = track_clips(tracker, lib, ecfg, max_frames,
-                                       mismatch=bool(opts.get("mismatch")), runner=runner,
-                                       return_runner=True)
+            roll, runners[key] = track_clips(tracker, lib, ecfg, max_frames,
+                                             mismatch=bool(opts.get("mismatch")),
+                                             runner=runners.get(key), return_runner=True)
             res[name][set_name] = dict(tracking_metrics(roll, iv_every),
                                        seconds=round(time.time() - t0, 1))
     return res
+
+
+def _architecture(tracker) -> tuple:
+    """What a compiled rollout depends on besides the parameter values."""
+    m = tracker.meta
+    return (int(m["obs_size"]), int(m["action_size"]), tuple(m["policy_hidden"]),
+            tuple(m["value_hidden"]), bool(m.get("normalize", True)),
+            m.get("distribution", "tanh_normal"))
 
 
 def main(argv=None) -> int:

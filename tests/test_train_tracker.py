@@ -168,3 +168,27 @@ def test_normal_policy_starts_as_pd_with_the_given_std():
     # the rest of the network is initialised as usual (the gradient reaches the mean head)
     g = jax.grad(lambda p: jnp.sum(nets.policy_network.apply(params[0], p, obs)[0] * obs[:, :63]))(params[1])
     assert any(float(jnp.abs(x).max()) > 0 for x in jax.tree_util.tree_leaves(g))
+
+
+def test_evaluate_trackers_of_different_architectures(small_tracker, tmp_path):
+    """eval.tracking.evaluate shares a compiled rollout only between trackers of one
+    architecture: a [16] tracker and a [32, 32] zero-policy tracker on one set both run (the
+    second used to be fed to the first one's compiled network), and the zero policy, PD on a
+    standing reference, keeps every clip."""
+    import sys
+
+    sys.path.insert(0, str(REPO / "tests"))
+    from physics_utils import random_tracker
+
+    from envs import motion_lib as ML
+    from envs import tracking as TR
+    from eval.tracking import evaluate
+    from humanx_jax.policy import load_tracker
+
+    zero = load_tracker(random_tracker(tmp_path / "zero", zero_policy=True,
+                                       env=TR.EnvConfig(reset_kinematics=False)))
+    lib = ML.from_motions([ML.standing_motion(12)])
+    res = evaluate({"small": small_tracker, "zero": zero}, {"stand": (lib, {})}, max_frames=12)
+    assert set(res) == {"small", "zero"}
+    assert res["zero"]["stand"]["success_rate"] == 1.0
+    assert np.isfinite(res["small"]["stand"]["mpjpe_g_all"])
