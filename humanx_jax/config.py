@@ -95,8 +95,10 @@ class TrackerConfig:
 
     policy_hidden: tuple[int, ...] = (512, 256, 128)
     value_hidden: tuple[int, ...] = (512, 256, 128)
-    distribution: str = "tanh_normal"  # policy: tanh_normal (Brax default) | normal (learned std)
-    init_noise_std: float = 1.0       # initial std of the "normal" policy (PHC: ~0.05 fixed)
+    # policy: normal (zero-initialised mean = PD on the reference at step 0, learned
+    # state-independent std) | tanh_normal (Brax's default; its random initial mean fell at once)
+    distribution: str = "normal"
+    init_noise_std: float = 0.3       # initial std of the "normal" policy (PHC: ~0.05 fixed)
     env: dict = dataclasses.field(default_factory=dict)  # envs.tracking.EnvConfig overrides
     # reference motions: the built-in set's reactors (+ actors) and real CMU captures
     synthetic_clips: int = 600
