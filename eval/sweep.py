@@ -214,6 +214,8 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     from humanx_jax.react import ASSETS, default_planner_path, use_physics
     from humanx_jax.text import TextEncoder
 
+    if seeds < 2:
+        raise ValueError(f"--seeds {seeds}: the 95% interval needs at least 2 seeds")
     t_start = time.time()
     physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())

@@ -40,6 +40,8 @@ def test_physics_sweep_adds_a_simulated_row(tmp_path, capsys):
     missing = tmp_path / "no_tracker"
     assert main(["eval", "--checkpoint", str(pdir), "--physics", "--tracker", str(missing)]) != 0
     assert "no such checkpoint" in capsys.readouterr().err
+    assert main(["eval", "--checkpoint", str(pdir), "--seeds", "1"]) == 2
+    assert "at least 2 seeds" in capsys.readouterr().err
     tdir = random_tracker(tmp_path / "tracker", zero_policy=True)
     res = run_sweep(pdir, n_clips=120, frames=24, seeds=2, iv_every=8, max_clips=2,
                     progress=False, physics=True, tracker=tdir, replan_every=8)
