@@ -312,11 +312,17 @@ def concatenate(libs: Sequence[MotionLib]) -> MotionLib:
 
 
 # --------------------------------------------------------------------------------------------
-def sample(lib: MotionLib, rng, min_remaining: int = 1):
-    """A random clip (uniform over clips) and start frame (uniform over the frames that leave at
-    least ``min_remaining`` frames after it, clamped at 0). -> (clip () int32, start () int32)."""
+def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False):
+    """A random clip and start frame (uniform over the frames that leave at least
+    ``min_remaining`` frames after it, clamped at 0). The clip is uniform over clips, or with
+    ``by_frames`` (static) drawn in proportion to its length (the clip of a uniformly drawn
+    library frame), so long captures are not drowned by many short clips.
+    -> (clip () int32, start () int32)."""
     k1, k2 = jax.random.split(rng)
-    clip = jax.random.randint(k1, (), 0, lib.lengths.shape[0])
+    if by_frames:
+        clip = lib.clip_of_frame[jax.random.randint(k1, (), 0, lib.clip_of_frame.shape[0])]
+    else:
+        clip = jax.random.randint(k1, (), 0, lib.lengths.shape[0])
     hi = jnp.maximum(lib.lengths[clip] - min_remaining, 1)
     start = jax.random.randint(k2, (), 0, hi)
     return clip.astype(jnp.int32), start.astype(jnp.int32)

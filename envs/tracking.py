@@ -130,6 +130,7 @@ class EnvConfig:
     scale: float = 1.0                  # humanoid body scale (must equal the library's)
     episode_length: int = 300           # control steps (brax's EpisodeWrapper truncates)
     start_min_remaining: int = 60       # random starts leave >= this many frames of the clip
+    sample_by_frames: bool = True       # training clips drawn in proportion to their length
     termination_distance: float = 0.25  # m, any joint (training)
     eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
     eval_threshold: float = 0.5         # m
@@ -402,7 +403,8 @@ class TrackingEnv(brax_base.Env):
 
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
-        clip, start = ML.sample(self.lib, k1, self.cfg.start_min_remaining)
+        clip, start = ML.sample(self.lib, k1, self.cfg.start_min_remaining,
+                                self.cfg.sample_by_frames)
         return self.reset_to(k2, clip, start)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:

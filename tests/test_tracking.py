@@ -96,6 +96,12 @@ def test_motion_lib_layout_and_lookups(lib):
     cs, ts = np.asarray(cs), np.asarray(ts)
     assert set(cs.tolist()) == {0, 1, 2}
     assert np.all(ts >= 0) and np.all(ts < lengths[cs] - 1 + 1e-9)
+    # by_frames: clips in proportion to their length (2000 draws, 3 sigma)
+    cs = np.asarray(jax.vmap(lambda k: ML.sample(lib, k, 1, True)[0])(
+        jax.random.split(jax.random.PRNGKey(2), 2000)))
+    share = np.bincount(cs, minlength=3) / len(cs)
+    want = np.asarray(lengths) / np.sum(lengths)
+    assert np.all(np.abs(share - want) < 3 * np.sqrt(want * (1 - want) / len(cs))), (share, want)
     # the reference is the model's FK: the standing clip has its soles (toe joints) on z = 0
     np.testing.assert_allclose(np.asarray(lib.joints[0, [10, 11], 2]), 0.0, atol=1e-5)
     np.testing.assert_allclose(np.asarray(ML.lowest_sole_z(lib.joints[:1], lib.global_quats[:1],
