@@ -164,8 +164,8 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
 
     test: :func:`load_test_split`'s dict; text: (N, E) embeddings; has_text: (N,) 1/0 (all 0: the
     unconstrained setting); ev: the Evaluator; gt_cd: :func:`cross_distance_reference`.
-    react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window)`` replacing the
-    kinematic ``batched_react`` (physics rows). ``keep``: how many interactions of seed 0 to
+    react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window[, extra metrics
+    dict])`` replacing the kinematic ``batched_react`` (physics rows). ``keep``: how many interactions of seed 0 to
     return (for videos). Returns dict(metrics {key: {"mean", "ci95"}} including the window
     latency at batch 1 and at batch N (ms), per_seed list, samples (keep, T, 22, 3)).
     """
@@ -181,13 +181,14 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
 
     per_seed, lat, samples = [], [], None
     for s in tqdm(range(seeds), desc=desc, disable=not progress):
-        reactor, sec = react_fn(s)
+        reactor, sec, *extra = react_fn(s)
         if not np.isfinite(reactor).all():
             raise ValueError(f"{desc}: seed {s} produced non-finite reactor joints")
         if s == 0:
             samples = reactor[:keep].copy()
         lat.append(sec)
-        per_seed.append(_metrics(ev, reactor, gt, actor, texts, gt_cd, iv_every, s))
+        per_seed.append({**_metrics(ev, reactor, gt, actor, texts, gt_cd, iv_every, s),
+                         **(extra[0] if extra else {})})
     metrics = summarise(per_seed)
     single = _latency_batch1(model, params, stats, actor, text, has_text)
     metrics["window_latency_ms_batch1"] = {"mean": single * 1000, "ci95": 0.0}
@@ -270,8 +271,8 @@ def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | 
 
 def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
                      replan_every: int = 10):
-    """``seed -> (reactor (N, T, 22, 3), seconds per planner window)`` through the physics
-    tracker: ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
+    """``seed -> (reactor (N, T, 22, 3), seconds per planner window, {"resets": mean physics
+    resets (falls, NaN states) per interaction})`` through the physics tracker: ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
     MJX) over all N test interactions at once, compiled once. actor: (N, T, 22, 3); text: (N, E);
     has_text: (N,); tracker: a tracker checkpoint folder (default: the shipped one). The seconds
     are the whole rollout's (planner + tracker + physics for every frame) divided by the number
@@ -295,7 +296,8 @@ def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
         t0 = time.perf_counter()
         out = rollout(*args, jax.random.PRNGKey(seed))
         reactor = np.asarray(jax.block_until_ready(out["reactor"]))
-        return reactor, (time.perf_counter() - t0) / windows
+        resets = float(np.mean(np.asarray(out["total_events"])))
+        return reactor, (time.perf_counter() - t0) / windows, {"resets": resets}
 
     return react
 
@@ -316,7 +318,7 @@ def _latency_batch1(planner, params, stats, actor, text, has, repeats: int = 20)
 
 COLUMNS = [("Reaction", ["fid", "diversity", "mm_dist", "r_precision_top1", "r_precision_top2",
                          "r_precision_top3"]),
-           ("Physics", ["penetration_mm", "floating_mm", "skating_mm"]),
+           ("Physics", ["penetration_mm", "floating_mm", "skating_mm", "resets"]),
            ("Interaction", ["iv_cm3", "fid_cd", "div_cd"]),
            ("Latency", ["window_latency_ms_batch1"])]
 

@@ -626,6 +626,7 @@ COLUMNS = [
     ("Physics", "penetration_mm", "Pene. (mm)", -1),
     ("Physics", "floating_mm", "Float. (mm)", -1),
     ("Physics", "skating_mm", "Skate. (mm)", -1),
+    ("Physics", "resets", "Resets", -1),      # physics rows: falls / NaN states per interaction
     ("Interaction", "iv_cm3", "IV (cm³)", -1),
     ("Interaction", "fid_cd", "FID_cd", -1),
     ("Interaction", "div_cd", "Div_cd", 0),

@@ -50,5 +50,6 @@ def test_physics_sweep_adds_a_simulated_row(tmp_path, capsys):
                                                                                "physics"}
     for key in ("fid", "penetration_mm", "floating_mm", "skating_mm", "iv_cm3", "fid_cd"):
         assert np.isfinite(phys[key]["mean"]), key
+    assert phys["resets"]["mean"] >= 0 and "resets" not in kin
     # the simulated bodies are not the kinematic plan: the rows differ
     assert phys["fid"]["mean"] != kin["fid"]["mean"]

@@ -272,8 +272,9 @@ def test_physics_row_through_the_interaction_rollout(tmp_path):
             "texts": ["", ""]}
     text, has = np.zeros((2, 384), np.float32), np.zeros(2, np.float32)
     react = physics_react_fn(row, planner, params, stats, test["actor"], text, has)
-    reactor, sec = react(0)
+    reactor, sec, extra = react(0)
     assert reactor.shape == (2, 24, 22, 3) and np.isfinite(reactor).all() and sec > 0
+    assert extra["resets"] == 0.0   # a standing zero-policy humanoid does not fall in 24 frames
     # the zero policy's PD controllers hold the standing reference: the pelvis stays up
     assert (reactor[:, :, 0, 2] > 0.8).all()
     res = sweep.sweep_model(planner, params, stats, test, text, has, Evaluator.load(
