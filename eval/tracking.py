@@ -155,7 +155,7 @@ def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every
         runners = {}
         for name, tracker in trackers.items():
             ecfg = TR.EnvConfig(**{**tracker.env_config, "actor_aware": False})
-            key = (_architecture(tracker), repr(ecfg))   # repr: fields read from JSON may be lists
+            key = (_architecture(tracker), repr(ecfg))   # JSON-read fields may be lists
             t0 = time.time()
             roll, runners[key] = track_clips(tracker, lib, ecfg, max_frames,
                                              mismatch=bool(opts.get("mismatch")),
