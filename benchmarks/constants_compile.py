@@ -67,7 +67,8 @@ def main() -> int:
         out = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True).stdout
         rows.append(json.loads(out.strip().splitlines()[-1]))
         print(json.dumps(rows[-1]), flush=True)
-    same = abs(rows[0]["obs_checksum"] - rows[1]["obs_checksum"]) <= 1e-4 * abs(rows[0]["obs_checksum"])
+    a, b = rows[0]["obs_checksum"], rows[1]["obs_checksum"]
+    same = abs(a - b) <= 1e-4 * abs(a)
     print(json.dumps({"same_result": same,
                       "compile_ratio": round(rows[1]["compile_s"] / rows[0]["compile_s"], 2),
                       "hlo_ratio": round(rows[1]["hlo_mb"] / rows[0]["hlo_mb"], 4)}))

@@ -272,7 +272,8 @@ def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | 
 def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
                      replan_every: int = 10):
     """``seed -> (reactor (N, T, 22, 3), seconds per planner window, {"resets": mean physics
-    resets (falls, NaN states) per interaction})`` through the physics tracker: ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
+    resets (falls, NaN states) per interaction})`` through the physics tracker:
+    ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
     MJX) over all N test interactions at once, compiled once. actor: (N, T, 22, 3); text: (N, E);
     has_text: (N,); tracker: a tracker checkpoint folder (default: the shipped one). The seconds
     are the whole rollout's (planner + tracker + physics for every frame) divided by the number

@@ -265,7 +265,8 @@ def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
 
 
 def physics_unavailable(row: RowSpec) -> str | None:
-    """Why a physics row cannot run here (None: it can); see :func:`eval.sweep.physics_unavailable`."""
+    """Why a physics row cannot run here (None: it can); see
+    :func:`eval.sweep.physics_unavailable`."""
     from eval import sweep
 
     return sweep.physics_unavailable(row.tracker or None, hint="or give the row a 'tracker' path")
