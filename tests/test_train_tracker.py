@@ -43,9 +43,14 @@ def test_train_chunks_and_resume(tmp_path):
             pass
         s2 = train_tracker(cfg, out, resume=True, progress=False, libraries=libs)
         assert s2["finished"] and s2["env_steps"] == 960, s2
-        rows = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+        every = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
+        rows = [r for r in every if "eval/episode_reward" in r]          # held-out evaluations
         steps = [r["env_steps"] for r in rows]
         assert steps == [0, 320, 320, 640, 960], steps
+        # training-episode rows (log_training_metrics) every quarter epoch
+        train = [r for r in every if "episode/length" in r]
+        assert sorted(r["env_steps"] for r in train) == [160, 320, 480, 640, 800, 960], train
+        assert all(1.0 <= r["episode/length"] <= r["episode_length_cap"] for r in train), train
         rewards = [r["eval/episode_reward"] for r in rows]
         assert all(r == r and r > 0 for r in rewards), rewards
         assert all(0.0 <= r["eval/success"] <= 1.0 for r in rows)
