@@ -20,8 +20,11 @@ A :class:`MotionLib` holds F frames of C clips, concatenated (clip c is rows
 Retargeting: a clip is played on a model of scale ``s_model`` by scaling the whole scene (the
 reactor's root trajectory and the actor) about the world origin by :func:`scene_scale`, the
 model's leg length (hip-knee-ankle) over the reactor's measured one. The reference then uses
-the model's own bones, and each clip is shifted vertically so the lowest corner of the model's
-foot boxes (:func:`lowest_sole_z`) is on z = 0 in its 10th-percentile frame.
+the model's own bones, each ankle is tilted by one constant rotation per clip so the model's
+soles are flat where the capture's feet are planted (:func:`level_feet`: a capture's toe joint
+sits at another height above its ankle than the model's), and each clip is shifted vertically so
+the lowest corner of the model's foot boxes (:func:`lowest_sole_z`) is on z = 0 in its
+10th-percentile frame.
 
 Builders: :func:`from_interactions` (synthetic set and planner outputs -- the same
 ``Interaction`` container, planner outputs optionally with the planner's predicted actor),
@@ -49,7 +52,7 @@ from envs import humanoid as H
 
 FPS = 30.0
 ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
-LIB_VERSION = 2           # bump when a builder's output changes (cached libraries are keyed on it)
+LIB_VERSION = 3           # bump when a builder's output changes (cached libraries are keyed on it)
 MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track
 
 
@@ -159,6 +162,52 @@ def _kinematics_kernel(scale: float):
     return kernel
 
 
+ANKLES = (7, 8)
+LEVEL_MIN_DEG = 2.0          # a planted sole tilted less than this is left alone
+LEVEL_PLANTED_SPEED = 0.3    # m/s: an ankle slower than this, ...
+LEVEL_PLANTED_HEIGHT = 0.03  # m: ... and within this of its clip's lowest 10 %, is planted
+
+
+def level_feet(rot: np.ndarray, joints: np.ndarray, global_quats: np.ndarray):
+    """Retargeting fix for captures of another skeleton: tilt each ankle by one constant local
+    rotation per clip so the model's sole is flat where the foot is planted.
+
+    A capture's toe joint sits at a different height above its ankle than the model's
+    (``humanoid.SOLE_BELOW_ANKLE``), so inverse kinematics onto the model's bones pitches the foot:
+    on the CMU captures the planted soles were tilted toes-up and the reference floated the toes
+    ~5 cm above the floor, a pose no PD-driven body can hold. For each ankle, in its planted frames
+    (slower than ``LEVEL_PLANTED_SPEED`` and within ``LEVEL_PLANTED_HEIGHT`` of the clip's 10th
+    percentile ankle height), world up is expressed in the ankle's frame and averaged; the local
+    rotation taking the sole's normal (+z of the ankle body) onto that mean is appended to the
+    ankle's local rotation in every frame (the toe follows). Tilts under ``LEVEL_MIN_DEG`` (the
+    built-in set's clips, made on the model's own skeleton) are left unchanged.
+
+    rot: (T, 22, 4) local rotations; joints, global_quats: (T, 22, 3) / (T, 22, 4) their forward
+    kinematics. -> (rot (T, 22, 4), changed: bool).
+    """
+    out, changed = np.array(rot, np.float32), False
+    if len(rot) < 2:
+        return out, changed
+    for a in ANKLES:
+        z = joints[:, a, 2]
+        speed = np.linalg.norm(np.diff(joints[:, a], axis=0), axis=-1) * FPS
+        speed = np.concatenate([speed, speed[-1:]])
+        planted = (speed < LEVEL_PLANTED_SPEED) & (z < np.percentile(z, 10) + LEVEL_PLANTED_HEIGHT)
+        if not planted.any():
+            continue
+        q = np.asarray(global_quats[planted, a], np.float32)
+        up = np.asarray(R.quat_rotate(R.quat_conj(q), np.broadcast_to(
+            np.array([0.0, 0.0, 1.0], np.float32), (len(q), 3))))
+        mean_up = up.mean(0)
+        mean_up /= max(float(np.linalg.norm(mean_up)), 1e-8)
+        if np.degrees(np.arccos(np.clip(mean_up[2], -1.0, 1.0))) < LEVEL_MIN_DEG:
+            continue
+        delta = np.asarray(R.quat_between(np.array([0.0, 0.0, 1.0], np.float32), mean_up))
+        out[:, a] = np.asarray(R.quat_mul(out[:, a], np.broadcast_to(delta, out[:, a].shape)))
+        changed = True
+    return out, changed
+
+
 def lowest_sole_z(joints, global_quats, scale: float):
     """Height of the lowest corner of the model's foot boxes (humanoid.sole_points) in each
     frame of a pose (jit-able). joints: (T, 22, 3); global_quats: (T, 22, 4) -> (T,) m."""
@@ -189,8 +238,12 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
         f = int(np.argmax(np.abs(norms - 1).max(-1)))
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: rotations are not unit "
                                 f"quaternions at frame {f}")
-    rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(_kinematics_kernel(float(scale)),
-                                                             rot, root.astype(np.float32))
+    kernel = _kinematics_kernel(float(scale))
+    rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(kernel, rot, root.astype(np.float32))
+    rot, levelled = level_feet(rot, pos, glob)
+    if levelled:
+        rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(kernel, rot,
+                                                                 root.astype(np.float32))
     # floor: the model's feet differ from the capture's; put the lowest corner of the model's
     # foot boxes (posed by the clip) on z = 0 in the clip's 10th-percentile frame
     pos = pos.copy()

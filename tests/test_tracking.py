@@ -149,6 +149,24 @@ def test_motion_lib_bad_input_and_planner_actor():
     np.testing.assert_allclose(np.asarray(ls.actor[0, 0, 0]), 1.0 / 0.9, atol=1e-5)
 
 
+def test_level_feet_flattens_a_tilted_planted_sole():
+    """A standing clip whose ankles are pitched 20 deg toes-up (what IK of a capture with a
+    higher toe joint gives) gets its soles flat again; a flat clip is left unchanged."""
+    m = ML.standing_motion(20)
+    lb0 = ML.from_motions([m])
+    assert not ML.level_feet(np.asarray(lb0.local_quats), np.asarray(lb0.joints),
+                             np.asarray(lb0.global_quats))[1]
+    tilt = np.asarray(R.axis_angle_to_quat(jnp.array([0.0, -np.deg2rad(20.0), 0.0])))
+    rot = m.rotations.copy()
+    for a in ML.ANKLES:
+        rot[:, a] = np.asarray(R.quat_mul(rot[:, a], np.broadcast_to(tilt, rot[:, a].shape)))
+    lb = ML.from_motions([Motion(joints=m.joints, rotations=rot, name="tilted")])
+    up = np.asarray(R.quat_rotate(lb.global_quats[:, list(ML.ANKLES)], jnp.array([0.0, 0.0, 1.0])))
+    np.testing.assert_allclose(up, np.broadcast_to([0.0, 0.0, 1.0], up.shape), atol=1e-4)
+    # the whole reference equals the untilted clip's: toes back on the floor, same joints
+    np.testing.assert_allclose(np.asarray(lb.joints), np.asarray(lb0.joints), atol=1e-4)
+
+
 CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu"
 
 
@@ -170,7 +188,11 @@ def test_motion_lib_from_a_real_cmu_capture():
     # toe-joint flooring left the heels 2-9 cm under the floor and PD tracking dragged them)
     sole = np.asarray(ML.lowest_sole_z(lb.joints, lb.global_quats, 1.0))
     assert abs(np.percentile(sole, 10)) < 1e-4 and np.median(sole) < 0.05
-    assert np.percentile(j[:, [10, 11], 2].min(-1), 10) > 0.0
+    # level_feet: the capture's toe joint sits higher over its ankle than the model's, so IK
+    # pitched the soles toes-up and the toes floated ~5 cm; levelled, the lower toe joint is
+    # near the floor (the model's planted toe joint is at z = 0) in most frames
+    toe = j[:, [10, 11], 2].min(-1)
+    assert np.median(toe) < 0.02 and np.percentile(toe, 10) > -0.01
     speed = np.linalg.norm(np.asarray(lb.root_vel)[:, :2], axis=-1).mean()
     assert 0.5 < speed < 2.5, speed
     # the reference's pose follows the capture's (IK rotations): heading agrees
