@@ -517,24 +517,70 @@ def wrap_angle(x):
     return jnp.mod(jnp.asarray(x) + jnp.pi, 2.0 * jnp.pi) - jnp.pi
 
 
+_FLIP_SIGN = np.array([1.0, -1.0, 1.0], np.float32)   # d(angles)/dt of the other Euler branch
+
+
+def nearest_branch(angles, near):
+    """The Euler branch of each hinged joint's angles nearest to ``near``.
+
+    Intrinsic XYZ angles (x, y, z) and (x + pi, pi - y, z + pi) are one rotation. At y = +-pi/2
+    (gimbal lock: a knee or hip flexed 90 deg about its y hinge) :func:`quats_to_hinge_angles`
+    jumps from one to the other while the rotation moves smoothly, so a PD target taken from it
+    would send two hinges half a turn round. This picks, per joint, the branch whose angles
+    (each wrapped to the nearest turn) are closer to ``near`` -- the current qpos, or the previous
+    frame -- so targets and finite differences stay continuous.
+    angles: (..., 63) from :func:`hinge_targets`; near: (..., 63) ->
+    (angles (..., 63) on the chosen branch, not wrapped, flipped (..., 21) bool).
+    """
+    a = jnp.asarray(angles).reshape(jnp.shape(angles)[:-1] + (len(HINGED_JOINTS), 3))
+    r = jnp.asarray(near).reshape(a.shape)
+    b = jnp.stack([a[..., 0] + jnp.pi, jnp.pi - a[..., 1], a[..., 2] + jnp.pi], -1)
+    dist = lambda x: jnp.sum(wrap_angle(x - r) ** 2, -1)  # noqa: E731
+    flipped = dist(b) < dist(a)
+    out = jnp.where(flipped[..., None], b, a)
+    return out.reshape(jnp.shape(angles)), flipped
+
+
 def pd_targets(hinge_qpos, local_quats, residual=0.0, hinge_vel=None):
     """Actuator targets for a reference pose plus a residual.
 
-    Each target is the angle nearest to the current hinge angle (so a reference crossing +-pi
-    on an unlimited hinge does not send it the long way round). With ``hinge_vel`` (the
-    reference's hinge velocities) the target leads by ``PD_LEAD * hinge_vel``: a position
-    actuator's force kp (ctrl - q) - kv qdot then equals kp (q_ref - q) + kv (qdot_ref - qdot),
-    PD tracking of the reference's velocity instead of damping toward rest (which lags a moving
-    reference by kv / kp = 0.1 s: 40 cm for a foot at 4 m/s). The lead is clipped to
-    ``PD_LEAD_MAX`` (Euler-angle flips near gimbal lock give spurious velocities).
+    Each joint's target is the reference rotation's Euler branch nearest to the current hinge
+    angles (:func:`nearest_branch`), each angle the one nearest to the current hinge angle (so a
+    reference crossing +-pi on an unlimited hinge, or the gimbal lock at y = +-pi/2, does not
+    send the body the long way round). ``residual`` and ``hinge_vel`` are in the reference's own
+    branch (:func:`hinge_targets`'s; motion_lib's velocities are taken there), so on a flipped
+    joint their y component changes sign. With ``hinge_vel`` (the reference's hinge velocities)
+    the target leads by ``PD_LEAD * hinge_vel``: a position actuator's force kp (ctrl - q) - kv
+    qdot then equals kp (q_ref - q) + kv (qdot_ref - qdot), PD tracking of the reference's
+    velocity instead of damping toward rest (which lags a moving reference by kv / kp = 0.1 s: 40
+    cm for a foot at 4 m/s). The lead is clipped to ``PD_LEAD_MAX``.
     hinge_qpos: (..., 63) current ``qpos[7:]``; local_quats: (..., 22, 4) reference pose;
     residual: (..., 63) or scalar radians; hinge_vel: (..., 63) rad/s or None -> (..., 63).
     """
-    target = hinge_targets(local_quats) + residual
-    ctrl = hinge_qpos + wrap_angle(target - hinge_qpos)
+    hinge_qpos = jnp.asarray(hinge_qpos)
+    target, flipped = nearest_branch(hinge_targets(local_quats), hinge_qpos)
+    shape = flipped.shape + (3,)
+    sign = jnp.where(flipped[..., None], jnp.asarray(_FLIP_SIGN), 1.0)       # (..., 21, 3)
+    in_branch = lambda x: (jnp.broadcast_to(jnp.asarray(x, hinge_qpos.dtype),  # noqa: E731
+                                            hinge_qpos.shape).reshape(shape) * sign
+                           ).reshape(hinge_qpos.shape)
+    ctrl = hinge_qpos + wrap_angle(target + in_branch(residual) - hinge_qpos)
     if hinge_vel is not None:
-        ctrl = ctrl + jnp.clip(PD_LEAD * jnp.asarray(hinge_vel), -PD_LEAD_MAX, PD_LEAD_MAX)
+        ctrl = ctrl + jnp.clip(PD_LEAD * in_branch(hinge_vel), -PD_LEAD_MAX, PD_LEAD_MAX)
     return ctrl
+
+
+def hinge_velocities(hinge, fps: float):
+    """Forward-difference hinge velocities of a pose sequence, each frame's in that frame's own
+    branch (:func:`hinge_targets`): frame t+1 is taken on the branch nearest frame t, so a gimbal
+    flip or a +-pi crossing gives no spurious spike. hinge: (T, 63) from hinge_targets ->
+    (T, 63) rad/s (the last row repeats the one before; zeros for T = 1)."""
+    hinge = jnp.asarray(hinge)
+    if hinge.shape[0] < 2:
+        return jnp.zeros_like(hinge)
+    nxt, _ = nearest_branch(hinge[1:], hinge[:-1])
+    d = wrap_angle(nxt - hinge[:-1]) * fps
+    return jnp.concatenate([d, d[-1:]], 0)
 
 
 def hinge_targets(local_quats):

@@ -52,7 +52,7 @@ from envs import humanoid as H
 
 FPS = 30.0
 ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
-LIB_VERSION = 3           # bump when a builder's output changes (cached libraries are keyed on it)
+LIB_VERSION = 4           # bump when a builder's output changes (cached libraries are keyed on it)
 MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track
 
 
@@ -221,9 +221,11 @@ def lowest_sole_z(joints, global_quats, scale: float):
 
 
 def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray,
-                 pred: np.ndarray, scale: float) -> dict:
+                 pred: np.ndarray, scale: float, retargeted: bool = False) -> dict:
     """Per-clip arrays (see MotionLib) from local rotations (T, 22, 4), root (T, 3), actor and
-    predicted actor (T, 22, 3), all already at the model scale."""
+    predicted actor (T, 22, 3), all already at the model scale. ``retargeted``: the rotations
+    came from inverse kinematics of another skeleton's joints (:func:`level_feet` then
+    levels the feet)."""
     T = len(rot)
     if T < MIN_CLIP_FRAMES:
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r} has {T} frame(s); "
@@ -240,7 +242,7 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
                                 f"quaternions at frame {f}")
     kernel = _kinematics_kernel(float(scale))
     rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(kernel, rot, root.astype(np.float32))
-    rot, levelled = level_feet(rot, pos, glob)
+    rot, levelled = level_feet(rot, pos, glob) if retargeted else (rot, False)
     if levelled:
         rot, pos, glob, hinge, ang_w, ang_l, low = call_bucketed(kernel, rot,
                                                                  root.astype(np.float32))
@@ -248,8 +250,7 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
     # foot boxes (posed by the clip) on z = 0 in the clip's 10th-percentile frame
     pos = pos.copy()
     pos[..., 2] -= np.percentile(low, 10)
-    dh = np.angle(np.exp(1j * (hinge[1:] - hinge[:-1]).astype(np.float64))) * FPS  # wrapped
-    hinge_vel = np.concatenate([dh, dh[-1:]], 0).astype(np.float32)
+    hinge_vel = np.asarray(H.hinge_velocities(hinge, FPS), np.float32)
     ang_w = np.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
     ang_l = np.concatenate([ang_l[:-1], ang_l[-2:-1]], 0)
     return dict(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),
@@ -323,12 +324,14 @@ def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
         _check_fps(it.reactor, name)
         k = scene_scale(it.reactor, scale)
         rot = _rotations_of(it.reactor, name)
+        retargeted = it.reactor.rotations is None
         actor = it.actor.joints * k
         pred = actor if predicted_actors is None else np.asarray(predicted_actors[i], np.float32) * k
         if pred.shape != actor.shape:
             raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: predicted actor shape "
                                     f"{pred.shape} != actor {actor.shape}")
-        per.append(_clip_arrays(name, rot, it.reactor.joints[:, 0] * k, actor, pred, scale))
+        per.append(_clip_arrays(name, rot, it.reactor.joints[:, 0] * k, actor, pred, scale,
+                                retargeted))
         names.append(name)
     return _assemble(per, [True] * len(per), names, scale)
 
@@ -343,7 +346,8 @@ def from_motions(motions: Sequence[Motion], scale: float = 1.0) -> MotionLib:
         k = scene_scale(m, scale)
         rot = _rotations_of(m, name)
         actor = _absent_actor(m.num_frames, scale)
-        per.append(_clip_arrays(name, rot, m.joints[:, 0] * k, actor, actor, scale))
+        per.append(_clip_arrays(name, rot, m.joints[:, 0] * k, actor, actor, scale,
+                                m.rotations is None))
         names.append(name)
     return _assemble(per, [False] * len(per), names, scale)
 

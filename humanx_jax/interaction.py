@@ -143,14 +143,12 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
     ang_w = jnp.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
     ang_l = R.quat_to_axis_angle(R.quat_mul(R.quat_conj(rot[:, 0]), nxt(rot[:, 0]))) * FPS
     ang_l = jnp.concatenate([ang_l[:-1], ang_l[-2:-1]], 0)
-    hinge = H.hinge_targets(rot)
-    d = hinge[1:] - hinge[:-1]
-    dh = jnp.arctan2(jnp.sin(d), jnp.cos(d)) * FPS          # wrapped to (-pi, pi]
+    hinge_vel = H.hinge_velocities(H.hinge_targets(rot), FPS)
     k = rot.shape[0]
     z3 = jnp.zeros((k, NJ, 3), jnp.float32)
     return ML.Frame(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),
                     joint_angvel=ang_w, root_vel=_fd(pos[:, 0]), root_angvel_local=ang_l,
-                    hinge_vel=jnp.concatenate([dh, dh[-1:]], 0).astype(jnp.float32),
+                    hinge_vel=hinge_vel.astype(jnp.float32),
                     actor=z3, pred_actor=z3, present=jnp.ones((k,), bool))
 
 

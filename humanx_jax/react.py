@@ -36,8 +36,16 @@ def default_planner_path() -> Path:
     return DEFAULT_PLANNER
 
 
+TRACKER_ENV = "HUMANX_TRACKER"   # overrides the shipped tracker: a checkpoint folder, or "none"
+
+
 def default_tracker_path() -> Path:
-    """Where the shipped tracker checkpoint lives (it may not exist)."""
+    """The tracker used when ``--tracker`` is not given: ``$HUMANX_TRACKER`` when set (``none``:
+    no default tracker, so the kinematic reactor unless ``--tracker`` is passed), else the
+    shipped checkpoint ``humanx_jax/assets/tracker``. The path may not exist."""
+    env = os.environ.get(TRACKER_ENV)
+    if env is not None:
+        return Path(f"{TRACKER_ENV}=none") if env.strip().lower() in ("", "none") else Path(env)
     return DEFAULT_TRACKER
 
 

@@ -314,6 +314,40 @@ def test_pd_targets_wrap_and_lead():
     np.testing.assert_allclose(H.PD_GAINS[1:, 1] / H.PD_GAINS[1:, 0], H.PD_LEAD)
 
 
+def test_gimbal_lock_gives_continuous_targets_and_velocities():
+    """A knee bending smoothly through 90 deg about its y hinge (with a little x/z): the Euler
+    decomposition jumps to the other branch at y = -pi/2, but the PD targets (nearest branch to
+    the current qpos) and the library's hinge velocities stay continuous; residual and lead act
+    in the reference's branch (y sign flipped on a flipped joint)."""
+    knee = 3 * list(H.HINGED_JOINTS).index(S.JOINT_NAMES.index("R_knee"))
+    T = 21
+    ang = np.zeros((T, 63), np.float32)
+    ang[:, knee:knee + 3] = np.stack([np.full(T, 0.2), np.linspace(-1.3, -1.85, T),
+                                      np.full(T, 0.3)], -1)   # crosses y = -pi/2 at frame ~10
+    lq = np.zeros((T, 22, 4), np.float32)
+    lq[..., 0] = 1.0
+    lq[:, list(H.HINGED_JOINTS)] = np.asarray(H.hinge_angles_to_quats(ang.reshape(T, 21, 3)))
+    canon = np.asarray(H.hinge_targets(lq))
+    assert np.abs(np.diff(canon[:, knee], axis=0)).max() > 2.5         # the decomposition flips
+    cur, prev = ang[0].copy(), None
+    for t in range(T):                                                  # a body following the reference
+        ctrl = np.asarray(H.pd_targets(cur, lq[t]))
+        np.testing.assert_allclose(ctrl[knee:knee + 3], ang[t, knee:knee + 3], atol=1e-4)
+        cur = ctrl
+    vel = np.asarray(H.hinge_velocities(canon, 30.0))
+    assert np.abs(vel).max() < 30.0 * 0.03                             # ~0.8 rad/s, no 90 rad/s spike
+    # past the lock the canonical branch is the flipped one: residual / lead y acts with sign -1
+    late = ang[-1].copy()
+    r = np.zeros(63, np.float32)
+    r[knee + 1] = 0.05
+    ctrl = np.asarray(H.pd_targets(late, lq[-1], r))
+    np.testing.assert_allclose(ctrl[knee + 1], late[knee + 1] - 0.05, atol=1e-4)
+    np.testing.assert_allclose(H.hinge_angles_to_quats(ctrl[knee:knee + 3]),
+                               H.hinge_angles_to_quats(jnp.array(canon[-1, knee:knee + 3]
+                                                                 + np.array([0, 0.05, 0]))),
+                               atol=1e-4)
+
+
 def test_sole_points_are_the_foot_box_bottoms(model):
     """sole_points are the bottom corners of the foot geoms: in the rest pose standing on the
     floor (default_qpos) MuJoCo puts them all on z = 0."""

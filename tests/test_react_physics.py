@@ -35,6 +35,7 @@ def ckpts(tmp_path_factory):
 
 
 def test_physics_switch_resolution(tmp_path, monkeypatch):
+    monkeypatch.delenv(react.TRACKER_ENV)                       # the shipped default decides
     monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     assert react.use_physics(None, None) == (False, None)       # no tracker: kinematic
     assert react.use_physics(False, None) == (False, None)
@@ -46,6 +47,11 @@ def test_physics_switch_resolution(tmp_path, monkeypatch):
     assert react.use_physics(None, tmp_path / "trk") == (True, tmp_path / "trk")  # default on
     assert react.use_physics(False, tmp_path / "trk")[0] is False
     monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "trk")               # "shipped"
+    assert react.use_physics(None, None) == (True, tmp_path / "trk")
+    monkeypatch.setenv(react.TRACKER_ENV, "none")                # HUMANX_TRACKER overrides it
+    assert react.use_physics(None, None) == (False, None)
+    monkeypatch.setenv(react.TRACKER_ENV, str(tmp_path / "trk"))
+    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     assert react.use_physics(None, None) == (True, tmp_path / "trk")
 
 

@@ -153,18 +153,22 @@ def test_level_feet_flattens_a_tilted_planted_sole():
     """A standing clip whose ankles are pitched 20 deg toes-up (what IK of a capture with a
     higher toe joint gives) gets its soles flat again; a flat clip is left unchanged."""
     m = ML.standing_motion(20)
-    lb0 = ML.from_motions([m])
-    assert not ML.level_feet(np.asarray(lb0.local_quats), np.asarray(lb0.joints),
-                             np.asarray(lb0.global_quats))[1]
+    kernel = ML._kinematics_kernel(1.0)
+    root = m.joints[:, 0]
+    rot0, pos0, glob0 = kernel(m.rotations, root)[:3]
+    assert not ML.level_feet(np.asarray(rot0), np.asarray(pos0), np.asarray(glob0))[1]
     tilt = np.asarray(R.axis_angle_to_quat(jnp.array([0.0, -np.deg2rad(20.0), 0.0])))
     rot = m.rotations.copy()
     for a in ML.ANKLES:
         rot[:, a] = np.asarray(R.quat_mul(rot[:, a], np.broadcast_to(tilt, rot[:, a].shape)))
-    lb = ML.from_motions([Motion(joints=m.joints, rotations=rot, name="tilted")])
-    up = np.asarray(R.quat_rotate(lb.global_quats[:, list(ML.ANKLES)], jnp.array([0.0, 0.0, 1.0])))
+    _, pos, glob = kernel(rot, root)[:3]
+    fixed, changed = ML.level_feet(rot, np.asarray(pos), np.asarray(glob))
+    assert changed
+    _, pos1, glob1 = kernel(fixed, root)[:3]
+    up = np.asarray(R.quat_rotate(glob1[:, list(ML.ANKLES)], jnp.array([0.0, 0.0, 1.0])))
     np.testing.assert_allclose(up, np.broadcast_to([0.0, 0.0, 1.0], up.shape), atol=1e-4)
-    # the whole reference equals the untilted clip's: toes back on the floor, same joints
-    np.testing.assert_allclose(np.asarray(lb.joints), np.asarray(lb0.joints), atol=1e-4)
+    # the whole pose equals the untilted clip's: toes back on the floor
+    np.testing.assert_allclose(np.asarray(pos1), np.asarray(pos0), atol=1e-4)
 
 
 CMU = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "cmu"

@@ -1,0 +1,38 @@
+"""The shipped tracker (humanx_jax/assets/tracker): it loads, it is the default, and it tracks
+the built-in set's held-out clips (deterministic policy, the 0.5 m evaluation rule)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from humanx_jax import react
+
+
+@pytest.fixture()
+def shipped(monkeypatch):
+    monkeypatch.delenv(react.TRACKER_ENV, raising=False)
+    path = react.default_tracker_path()
+    assert path == react.DEFAULT_TRACKER and path.exists(), f"no shipped tracker at {path}"
+    return path
+
+
+def test_shipped_tracker_is_the_default_and_tracks(shipped):
+    from envs import motion_lib as ML
+    from eval.tracking import track_clips, tracking_metrics
+    from humanx_jax.config import load_config
+    from humanx_jax.data import synth
+    from humanx_jax.policy import load_tracker
+
+    assert react.use_physics(None, None) == (True, shipped)
+    tracker = load_tracker(shipped)
+    assert tracker.meta["kind"] == "tracker" and tracker.meta["env_steps"] > 1_000_000
+    cfg = load_config("default", [])
+    clips = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed)
+    test = [c for c in clips if synth.split_of(c) == "test"][:4]
+    roll = track_clips(tracker, ML.from_interactions(test), max_frames=90)
+    m = tracking_metrics(roll)
+    # measured at release on the first 16 test clips x 300 frames: success 0.94, 25.6 mm
+    assert m["success_rate"] >= 0.75, m["per_clip"]
+    assert m["mpjpe_g"] < 45.0, m["per_clip"]
+    assert np.all(np.isfinite(roll["sim"][roll["valid"]]))
