@@ -329,7 +329,7 @@ def test_gimbal_lock_gives_continuous_targets_and_velocities():
     lq[:, list(H.HINGED_JOINTS)] = np.asarray(H.hinge_angles_to_quats(ang.reshape(T, 21, 3)))
     canon = np.asarray(H.hinge_targets(lq))
     assert np.abs(np.diff(canon[:, knee], axis=0)).max() > 2.5         # the decomposition flips
-    cur, prev = ang[0].copy(), None
+    cur = ang[0].copy()
     for t in range(T):                                                  # a body following the reference
         ctrl = np.asarray(H.pd_targets(cur, lq[t]))
         np.testing.assert_allclose(ctrl[knee:knee + 3], ang[t, knee:knee + 3], atol=1e-4)

@@ -32,7 +32,7 @@ def test_shipped_tracker_is_the_default_and_tracks(shipped):
     test = [c for c in clips if synth.split_of(c) == "test"][:4]
     roll = track_clips(tracker, ML.from_interactions(test), max_frames=90)
     m = tracking_metrics(roll)
-    # measured at release on the first 16 test clips x 300 frames: success 0.94, 25.6 mm
+    # measured at release on the first 16 test clips x 300 frames: success 1.0, 27.5 mm
     assert m["success_rate"] >= 0.75, m["per_clip"]
     assert m["mpjpe_g"] < 45.0, m["per_clip"]
     assert np.all(np.isfinite(roll["sim"][roll["valid"]]))
