@@ -7,6 +7,10 @@
 #   bash benchmarks/gpu_tracker.sh bench_env [--envs N ...]    # humanx bench env only
 #   bash benchmarks/gpu_tracker.sh train RUN SECS [--set ...]  # one chunk of `humanx train tracker`
 #   bash benchmarks/gpu_tracker.sh eval NAME=CKPT ... [--max-frames N]  # held-out evaluation
+#   bash benchmarks/gpu_tracker.sh sweep [humanx eval flags]   # the timed issue-5 sweep (test split)
+#   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
+# Two trainings can share the GPU (one compile overlaps the other's): run `setup`, then each
+# `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one of them in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar.
 # The wheels (not committed; .whl/ is ignored through .git/info/exclude), for the image's Python 3.12:
 #   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
@@ -42,6 +46,12 @@ case $mode in
       > "$OUT/train_$(basename $RUN).log"
     tail -25 "$OUT/train_$(basename $RUN).log"
     tar -C runs -cf "$OUT/$(basename $RUN).tar" "$RUN" ;;
+  setup) ;;
+  sweep)
+    t0=$(date +%s)
+    hx eval --json "$OUT/sweep.json" --report "$OUT/sweep" "$@" 2>&1 | tr '\r' '\n' | grep -v warp \
+      | awk '(NR%20==0 || !/it\/s|s\/it/) {print; fflush()}' | tail -60
+    echo "sweep wall: $(( $(date +%s) - t0 )) s" ;;
   eval)   # eval NAME=runs/.../checkpoints ... [--max-frames N]
     python3 -m eval.tracking "$@" "${CMUSET[@]}" --json "$OUT/eval_trackers.json" 2>&1 | grep -v warp ;;
 esac

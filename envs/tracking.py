@@ -64,7 +64,9 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
     r_root = -present * max(0, 0.4 - d) / 0.4, d = ground-plane distance of the reactor's and
         the real actor's pelvis: our reading of the paper's max(|p_real_root - p_root|, 0.4) as
         "no reward (zero) beyond 0.4 m", a penalty growing linearly to -1 at contact.
-    reward = (1 - w) r_phc + w (r_default + r_root).
+    reward = (1 - w) r_phc + w (r_default + r_root) - action_rate_weight * mean_i (a_t,i - a_t-1,i)^2
+        (the last term: clipped actions, 0 by default, not in PHC or the paper -- a smoothness
+        term against bang-bang policies; :func:`action_rate_penalty`).
 
 Termination: training (``config.eval_mode`` False): any joint more than
 ``termination_distance`` (0.25 m) from ``ref[t]``; eval: the mean joint distance above
@@ -148,6 +150,7 @@ class EnvConfig:
     k_vel: float = 0.1
     k_angvel: float = 0.1
     power_weight: float = 1e-5          # per W of sum |tau * qdot|
+    action_rate_weight: float = 0.0     # per unit of mean (a_t - a_{t-1})^2, clipped actions
     default_weight: float = 0.5
     k_default: float = 100.0
     root_radius: float = 0.4            # m
@@ -298,6 +301,12 @@ def reward_terms(sim: Kinematics, ref: ML.Frame, real_obs, pred_obs, actor_root,
     return r, dict(r_phc=r_phc, w=w, r_default=r_def, r_root=r_root, **err)
 
 
+def action_rate_penalty(action, prev_action):
+    """Mean squared change of the clipped action, in [0, 4]. action, prev_action: (63,) -> ()."""
+    a = jnp.clip(action, -1.0, 1.0)
+    return jnp.mean((a - prev_action) ** 2)
+
+
 def actor_contacts(joints, actor, dist: float):
     """Number of reactor joints within ``dist`` of any actor bone segment. joints, actor:
     (22, 3) -> () float."""
@@ -385,14 +394,15 @@ class TrackingEnv(brax_base.Env):
         info = dict(clip=jnp.asarray(clip, jnp.int32), start=jnp.asarray(start, jnp.int32),
                     t=jnp.asarray(start, jnp.int32),
                     mismatch=jax.random.uniform(k_mis) < cfg.mismatch_prob,
-                    pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next)
+                    pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next,
+                    prev_action=jnp.zeros(H.NUM_ACTUATORS))
         real, pred = self._actor_obs(info, fr, info["t"], k_noise)
         obs = self._obs(info, sim, real, pred, fr.present)
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
                        success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
                        actor_contacts=actor_contacts(sim.joints, fr.actor, cfg.contact_distance),
-                       r_phc=zero, w=zero, r_root=zero)
+                       r_phc=zero, w=zero, r_root=zero, action_rate=zero)
         return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
                                metrics=metrics, info=info)
 
@@ -423,6 +433,8 @@ class TrackingEnv(brax_base.Env):
         info = {**info, "t": t, "rng": k_next}
         real, pred = self._actor_obs(info, ref, t, k_noise)   # one noisy capture per frame
         reward, parts = reward_terms(sim, ref, real, pred, ref.actor[0], ref.present, power, cfg)
+        rate = action_rate_penalty(action, info["prev_action"])
+        reward = reward - cfg.action_rate_weight * rate
 
         mean_d = jnp.mean(jnp.linalg.norm(sim.joints - ref.joints, axis=-1))
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
@@ -437,12 +449,15 @@ class TrackingEnv(brax_base.Env):
         if cfg.restart_on_done:   # the wrapper puts the first pipeline_state/obs back: match them
             ends = (done > 0) | (t - info["start"] >= cfg.episode_length)
             info = {**info, "t": jnp.where(ends, info["start"], t),
-                    "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32)}
+                    "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32),
+                    "prev_action": jnp.where(ends, 0.0, jnp.clip(action, -1.0, 1.0))}
+        else:
+            info = {**info, "prev_action": jnp.clip(action, -1.0, 1.0)}
         reward = jnp.where(finite, reward, 0.0)
         metrics = dict(state.metrics)   # keep keys wrappers added (Brax's EvalWrapper: reward)
         metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
                        fail=fail.astype(jnp.float32), mpjpe_mm_per_step=1000.0 * mean_d,
                        actor_contacts=actor_contacts(sim.joints, ref.actor, cfg.contact_distance),
-                       r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"])
+                       r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"], action_rate=rate)
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
                              metrics=metrics, info=info)

@@ -422,6 +422,26 @@ def test_episode_end_returns_the_first_info_for_brax_autoreset(env, lib):
     assert float(end.done) == 1.0 and int(end.info["t"]) == 88
 
 
+def test_action_rate_penalty_and_the_previous_action(env):
+    """The smoothness term reads the clipped action against the previous one; an episode starts
+    (and restarts on done) from a zero previous action."""
+    a = jnp.zeros(63).at[:3].set(jnp.array([2.0, -0.5, 0.25]))
+    prev = jnp.zeros(63).at[0].set(0.5)
+    # clipped: (1 - 0.5)^2 + 0.5^2 + 0.25^2 over 63 joints-axes
+    assert float(T.action_rate_penalty(a, prev)) == pytest.approx((0.25 + 0.25 + 0.0625) / 63, rel=1e-5)
+    e, reset_to, step = env
+    s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(5))
+    assert np.all(np.asarray(s.info["prev_action"]) == 0.0)
+    s1 = step(s, jnp.full(63, 3.0))
+    assert float(s1.metrics["action_rate"]) == pytest.approx(1.0, rel=1e-6)
+    assert np.allclose(np.asarray(s1.info["prev_action"]), 1.0)
+    s2 = step(s1, jnp.full(63, 0.5))
+    assert float(s2.metrics["action_rate"]) == pytest.approx(0.25, rel=1e-6)
+    d = s2.pipeline_state       # a failing step restarts the episode: the previous action too
+    s3 = step(s2.replace(pipeline_state=d.replace(qpos=d.qpos.at[0].add(0.3))), jnp.full(63, 0.5))
+    assert float(s3.done) == 1.0 and np.all(np.asarray(s3.info["prev_action"]) == 0.0)
+
+
 def test_zero_action_standing_stays_alive_30_steps(env, lib):
     e, reset_to, step = env
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(0))
