@@ -144,10 +144,20 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
     return out
 
 
-def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5) -> dict:
+def summary_line(name: str, set_name: str, r: dict) -> str:
+    """One printed line of a tracking_metrics result."""
+    return (f"{name:10s} {set_name:24s} success {r['success_rate']:.3f}  MPJPE "
+            f"{r['mpjpe_g']:.1f} mm (local {r['mpjpe_l']:.1f}, all clips "
+            f"{r['mpjpe_g_all']:.1f})  IV {r.get('iv_cm3', float('nan')):.1f} cm3  "
+            f"[{r['clips']} clips, {r['seconds']} s]")
+
+
+def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5,
+             progress: bool = False) -> dict:
     """tracking_metrics of each named tracker on each named set of :func:`evaluation_sets`.
     Trackers of one architecture and env config share a compile per set (the reward, the only
-    place the actor-aware flag acts, is not used here)."""
+    place the actor-aware flag acts, is not used here). progress: print each result as it is
+    done (a whole evaluation takes minutes on a CPU)."""
     from envs import tracking as TR
 
     res = {name: {} for name in trackers}
@@ -162,6 +172,8 @@ def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every
                                              runner=runners.get(key), return_runner=True)
             res[name][set_name] = dict(tracking_metrics(roll, iv_every),
                                        seconds=round(time.time() - t0, 1))
+            if progress:
+                print(summary_line(name, set_name, res[name][set_name]), flush=True)
     return res
 
 
@@ -196,16 +208,12 @@ def main(argv=None) -> int:
     first = next(iter(trackers.values()))
     cfg = load_config(args.config, args.set)
     sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
-    res = evaluate(trackers, sets, args.max_frames)
+    print(f"evaluating {len(trackers)} tracker(s) on {', '.join(sets)} "
+          f"(one compile per set and architecture)", flush=True)
+    res = evaluate(trackers, sets, args.max_frames, progress=True)
     for name, tr in trackers.items():
         res[name]["tracker"] = dict(env_steps=tr.meta.get("env_steps"),
                                     actor_aware=tr.env_config.get("actor_aware"))
-        for set_name, r in res[name].items():
-            if set_name != "tracker":
-                print(f"{name:10s} {set_name:24s} success {r['success_rate']:.3f}  MPJPE "
-                      f"{r['mpjpe_g']:.1f} mm (local {r['mpjpe_l']:.1f}, all clips "
-                      f"{r['mpjpe_g_all']:.1f})  IV {r.get('iv_cm3', float('nan')):.1f} cm3  "
-                      f"[{r['clips']} clips, {r['seconds']} s]", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(res, indent=1))
     return 0
