@@ -66,7 +66,7 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
         "no reward (zero) beyond 0.4 m", a penalty growing linearly to -1 at contact.
     reward = (1 - w) r_phc + w (r_default + r_root) - action_rate_weight * mean_i (a_t,i - a_t-1,i)^2
         (the last term: clipped actions, 0 by default, not in PHC or the paper -- a smoothness
-        term against bang-bang policies; :func:`action_rate_penalty`).
+        term on frame-to-frame action changes; :func:`action_rate_penalty`).
 
 Termination: training (``config.eval_mode`` False): any joint more than
 ``termination_distance`` (0.25 m) from ``ref[t]``; eval: the mean joint distance above
