@@ -9,8 +9,8 @@
 #   bash benchmarks/gpu_tracker.sh eval NAME=CKPT ... [--max-frames N]  # held-out evaluation
 #   bash benchmarks/gpu_tracker.sh sweep [humanx eval flags]   # the timed issue-5 sweep (test split)
 #   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
-# Two trainings can share the GPU (one compile overlaps the other's): run `setup`, then each
-# `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one of them in the background.
+# Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
+# run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar.
 # The wheels (not committed; .whl/ is ignored through .git/info/exclude), for the image's Python 3.12:
 #   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \

@@ -422,8 +422,8 @@ class TrackingEnv(brax_base.Env):
         t = info["t"] + 1
         ref = ML.frame(lib, info["clip"], t)
         data = state.pipeline_state
-        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats,
-                            cfg.action_scale * jnp.clip(action, -1.0, 1.0),
+        action = jnp.clip(action, -1.0, 1.0)
+        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats, cfg.action_scale * action,
                             ref.hinge_vel if cfg.pd_velocity_lead else None)
         data = data.replace(ctrl=ctrl)
         data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
@@ -450,9 +450,9 @@ class TrackingEnv(brax_base.Env):
             ends = (done > 0) | (t - info["start"] >= cfg.episode_length)
             info = {**info, "t": jnp.where(ends, info["start"], t),
                     "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32),
-                    "prev_action": jnp.where(ends, 0.0, jnp.clip(action, -1.0, 1.0))}
+                    "prev_action": jnp.where(ends, 0.0, action)}
         else:
-            info = {**info, "prev_action": jnp.clip(action, -1.0, 1.0)}
+            info = {**info, "prev_action": action}
         reward = jnp.where(finite, reward, 0.0)
         metrics = dict(state.metrics)   # keep keys wrappers added (Brax's EvalWrapper: reward)
         metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
