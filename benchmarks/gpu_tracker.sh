@@ -45,6 +45,8 @@ case $mode in
       | grep --line-buffered -v warp | awk '(NR%20==0 || !/step\/s/) {print; fflush()}' \
       > "$OUT/train_$(basename $RUN).log"
     tail -25 "$OUT/train_$(basename $RUN).log"
+    # only the newest checkpoint comes back (three would be ~15 MB, near the 16-MiB file limit)
+    ls -d "runs/$RUN"/checkpoints/*/ 2>/dev/null | sort -V | head -n -1 | xargs -r rm -rf
     tar -C runs -cf "$OUT/$(basename $RUN).tar" "$RUN" ;;
   setup) ;;
   sweep)

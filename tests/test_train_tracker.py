@@ -197,3 +197,17 @@ def test_evaluate_trackers_of_different_architectures(small_tracker, tmp_path):
     assert set(res) == {"small", "zero"}
     assert res["zero"]["stand"]["success_rate"] == 1.0
     assert np.isfinite(res["small"]["stand"]["mpjpe_g_all"])
+
+
+def test_truncate_metrics_drops_rows_past_the_checkpoint(tmp_path):
+    """A chunk killed mid-epoch logged rows past its last checkpoint; resuming drops them (and a
+    line the kill cut short) so the redone steps are not repeated in the curves."""
+    from train.tracker import truncate_metrics
+
+    f = tmp_path / "metrics.jsonl"
+    rows = [{"env_steps": s, "eval/episode_reward": 1.0} for s in (0, 320, 480, 640)]
+    f.write_text("".join(json.dumps(r) + "\n" for r in rows) + '{"env_steps": 8')
+    assert truncate_metrics(f, 320) == 3
+    assert [json.loads(x)["env_steps"] for x in f.read_text().splitlines()] == [0, 320]
+    assert truncate_metrics(f, 320) == 0                       # nothing past it any more
+    assert truncate_metrics(tmp_path / "absent.jsonl", 0) == 0

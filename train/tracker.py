@@ -17,7 +17,9 @@ Run folder ``OUT`` (default ``tracker.out_dir``):
 
 Chunks: ``--max-seconds S`` stops after the epoch that would overrun S (a checkpoint is written
 after every epoch, so a kill loses at most one epoch); ``--resume`` continues from the newest
-checkpoint until ``tracker.total_steps``. Each command compiles once.
+checkpoint until ``tracker.total_steps`` and first drops the ``metrics.jsonl`` rows logged past
+that checkpoint (by a chunk killed mid-epoch), so no step appears twice except the resumed
+chunk's step-0 evaluation of the restored policy. Each command compiles once.
 
 Resume restores the policy and value parameters, the observation normaliser and the step count.
 It does **not** restore Adam's moment estimates: Brax's ``ppo.train`` keeps its optimiser state
@@ -184,6 +186,33 @@ def _scalar_metrics(step: int, metrics: dict) -> dict:
     return out
 
 
+def truncate_metrics(metrics_file: Path, env_steps: int) -> int:
+    """Drops the rows of ``metrics_file`` logged past ``env_steps`` (a resumed run's checkpoint:
+    a chunk killed mid-epoch logged rows for steps whose training is lost and will be redone, so
+    keeping them would repeat those steps in the curves). Returns how many rows were dropped."""
+    metrics_file = Path(metrics_file)
+    if not metrics_file.exists():
+        return 0
+    keep, dropped = [], 0
+    for line in metrics_file.read_text().splitlines():
+        if not line.strip():
+            continue
+        try:
+            past = int(json.loads(line).get("env_steps", 0)) > env_steps
+        except (ValueError, AttributeError):
+            past = True                      # a line cut short by the kill
+        if past:
+            dropped += 1
+        else:
+            keep.append(line)
+    if dropped:
+        from humanx_jax.motion import atomic_write
+
+        atomic_write(metrics_file, lambda tmp: Path(tmp).write_text(
+            "".join(x + "\n" for x in keep)))
+    return dropped
+
+
 def _is_training_episodes(metrics: dict) -> bool:
     """Brax's ``log_training_metrics`` rows (keys ``episode/...``: the training episodes that
     ended since the last row) as opposed to its per-epoch rows (``training/...``, ``eval/...``)."""
@@ -288,6 +317,9 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     out.mkdir(parents=True, exist_ok=True)
     (out / "libraries.json").write_text(json.dumps(info, indent=1))
     metrics_file = out / "metrics.jsonl"
+    if restore is not None and done_steps and truncate_metrics(metrics_file, done_steps) and progress:
+        print(f"tracker: resuming at {done_steps} env steps; dropped the metrics rows logged "
+              "past that checkpoint", flush=True)
     meta_base = dict(obs_size=OBS_SIZE, action_size=H.NUM_ACTUATORS,
                      policy_hidden=list(tc.policy_hidden), value_hidden=list(tc.value_hidden),
                      normalize=bool(tc.normalize_observations), distribution=tc.distribution,
