@@ -220,6 +220,20 @@ def lowest_sole_z(joints, global_quats, scale: float):
     return z.reshape(z.shape[0], -1).min(-1)
 
 
+_hinge_vel_kernel = jax.jit(lambda hinge: H.hinge_velocities(hinge, FPS))
+
+
+def _hinge_velocities(hinge: np.ndarray) -> np.ndarray:
+    """:func:`envs.humanoid.hinge_velocities` of one clip, compiled once per bucket length
+    (called op by op it compiled every op for every clip length: ~1 s a clip).
+    hinge: (T, 63) -> (T, 63) float32 rad/s."""
+    if len(hinge) < 2:
+        return np.zeros_like(hinge, np.float32)
+    vel = np.array(call_bucketed(_hinge_vel_kernel, hinge), np.float32)
+    vel[-1] = vel[-2]    # the padding (copies of the last frame) made the last difference 0
+    return vel
+
+
 def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray,
                  pred: np.ndarray, scale: float, retargeted: bool = False) -> dict:
     """Per-clip arrays (see MotionLib) from local rotations (T, 22, 4), root (T, 3), actor and
@@ -250,7 +264,7 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
     # foot boxes (posed by the clip) on z = 0 in the clip's 10th-percentile frame
     pos = pos.copy()
     pos[..., 2] -= np.percentile(low, 10)
-    hinge_vel = np.asarray(H.hinge_velocities(hinge, FPS), np.float32)
+    hinge_vel = _hinge_velocities(hinge)
     ang_w = np.concatenate([ang_w[:-1], ang_w[-2:-1]], 0)
     ang_l = np.concatenate([ang_l[:-1], ang_l[-2:-1]], 0)
     return dict(joints=pos, local_quats=rot, global_quats=glob, joint_vel=_fd(pos),

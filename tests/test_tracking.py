@@ -118,6 +118,14 @@ def test_motion_lib_velocities(lib):
     # hinge velocities zero (the pose does not change), last frame repeats the previous one
     np.testing.assert_allclose(np.asarray(lib.hinge_vel[o:o + 40]), 0.0, atol=1e-3)
     np.testing.assert_array_equal(np.asarray(lib.root_vel[o + 39]), np.asarray(lib.root_vel[o + 38]))
+    # a moving clip whose length is not a bucket length (the library pads it to one to compile
+    # once per bucket): the same velocities as humanoid.hinge_velocities on the clip alone
+    o1, n1 = int(lib.offsets[1]), int(lib.lengths[1])
+    assert n1 & (n1 - 1)                                   # not a power of two: padded
+    hinge = np.asarray(H.hinge_targets(np.asarray(lib.local_quats[o1:o1 + n1])))
+    want = np.asarray(H.hinge_velocities(hinge, 30.0))
+    assert np.abs(want).max() > 0.1                        # the pose does move
+    np.testing.assert_allclose(np.asarray(lib.hinge_vel[o1:o1 + n1]), want, atol=1e-4)
     # joint velocity is the finite difference of the joints
     np.testing.assert_allclose(np.asarray(lib.joint_vel[o + 5]),
                                30.0 * np.asarray(lib.joints[o + 6] - lib.joints[o + 5]), atol=1e-4)
