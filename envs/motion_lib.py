@@ -382,6 +382,40 @@ def concatenate(libs: Sequence[MotionLib]) -> MotionLib:
                      scale=libs[0].scale, names=sum((lb.names for lb in libs), ()))
 
 
+def collision_course(lib: MotionLib, gap: float = 0.3) -> MotionLib:
+    """The real actor stepped into the reactor's way: the safety case of the actor-aware reward.
+
+    Each clip with an actor gets, as its real actor, the next such clip's actor (another pose,
+    frame ``min(t, that clip's last)``) moved on the ground so that its pelvis stands ``gap`` m
+    in front of the reference reactor's pelvis (along the reactor's heading: its root rotation
+    applied to +X), every frame. The predicted actor keeps the library's own (what the plan
+    expected), so the two disagree in pose and the actor-aware weight w is on; a tracker that
+    follows the reference walks through the real actor. Clips without an actor are unchanged.
+    Needs >= 2 clips with an actor. lib: C clips -> the same library with ``actor`` replaced.
+    """
+    present = np.asarray(lib.present)
+    idx = np.flatnonzero(present)
+    if len(idx) < 2:
+        raise ValueError("envs/motion_lib.py: collision_course needs >= 2 clips with an actor, "
+                         f"got {len(idx)}")
+    off, n = np.asarray(lib.offsets), np.asarray(lib.lengths)
+    actor = np.array(lib.actor, np.float32)
+    src = np.asarray(lib.actor, np.float32)
+    ref = np.asarray(lib.joints, np.float32)
+    q = jnp.asarray(lib.global_quats[:, 0])
+    fwd = np.array(R.quat_rotate(q, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), q.shape[:-1] + (3,))))
+    fwd[:, 2] = 0.0
+    fwd /= np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
+    for c, d in zip(idx, np.roll(idx, -1)):
+        rows = off[c] + np.arange(n[c])
+        donor = src[off[d] + np.minimum(np.arange(n[c]), n[d] - 1)]            # (T, 22, 3)
+        target = ref[rows, 0] + gap * fwd[rows]                                  # (T, 3)
+        shift = target - donor[:, 0]
+        shift[:, 2] = 0.0
+        actor[rows] = donor + shift[:, None, :]
+    return lib.replace(actor=jnp.asarray(actor))
+
+
 # --------------------------------------------------------------------------------------------
 def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False):
     """A random clip and start frame (uniform over the frames that leave at least

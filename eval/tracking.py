@@ -124,7 +124,11 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
       single-person: the success / MPJPE bars;
     - ``synthetic_test``: the built-in set's test split (reactor references with their actors);
     - ``synthetic_test_mismatch``: the same with every predicted actor taken from another clip /
-      time (the appendix's deliberately wrong predictions): where the actor-aware reward is on.
+      time (the appendix's deliberately wrong predictions): where the actor-aware reward is on;
+    - ``synthetic_test_collide``: the test split with another clip's actor standing 0.3 m in
+      front of the reference reactor all along (:func:`envs.motion_lib.collision_course`), the
+      predicted actor unchanged: following the reference walks through the real actor, so this
+      is the set for the interpenetration bar (actor-aware against plain).
     """
     from envs import motion_lib as ML
     from humanx_jax.data import synth
@@ -141,6 +145,8 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
         lib = ML.from_interactions(test, scale)
         out["synthetic_test"] = (lib, {})
         out["synthetic_test_mismatch"] = (lib, {"mismatch": True})
+        if int(np.sum(np.asarray(lib.present))) >= 2:
+            out["synthetic_test_collide"] = (ML.collision_course(lib), {})
     return out
 
 

@@ -108,6 +108,33 @@ def test_motion_lib_layout_and_lookups(lib):
                                                            1.0)), 0.0, atol=1e-5)
 
 
+def test_collision_course_puts_another_actor_in_the_way(lib):
+    """Clip 0 (standing at the origin facing +X) gets clip 1's actor, pelvis 0.3 m in front of
+    the reference pelvis on the ground (+X), its pose and heights unchanged; clip 1 gets clip 0's
+    actor (cyclic); the clip without an actor and every predicted actor stay as they were."""
+    col = ML.collision_course(lib, gap=0.3)
+    o, n = np.asarray(lib.offsets), np.asarray(lib.lengths)
+    new, old = np.asarray(col.actor), np.asarray(lib.actor)
+    ref = np.asarray(lib.joints)
+    t = np.arange(n[0])
+    donor = old[o[1] + t]                                              # clip 1 is longer than 0
+    np.testing.assert_allclose(new[t] - new[t, :1], donor - donor[:, :1], atol=1e-5)
+    np.testing.assert_allclose(new[t, :, 2], donor[:, :, 2], atol=1e-6)
+    np.testing.assert_allclose(new[t, 0, :2], ref[t, 0, :2] + [0.3, 0.0], atol=1e-4)
+    # clip 1 borrows clip 0's (90 frames) actor, holding its last frame past frame 89
+    r1 = o[1] + np.arange(n[1])
+    donor1 = old[np.minimum(np.arange(n[1]), n[0] - 1)]
+    np.testing.assert_allclose(new[r1] - new[r1, :1], donor1 - donor1[:, :1], atol=1e-5)
+    gap1 = np.linalg.norm((new[r1, 0] - ref[r1, 0])[:, :2], axis=-1)
+    np.testing.assert_allclose(gap1, 0.3, atol=1e-4)
+    r2 = o[2] + np.arange(n[2])
+    np.testing.assert_array_equal(new[r2], old[r2])
+    np.testing.assert_array_equal(np.asarray(col.pred_actor), np.asarray(lib.pred_actor))
+    one = ML.from_interactions([_standing_pair()])
+    with pytest.raises(ValueError, match=">= 2 clips with an actor"):
+        ML.collision_course(one)
+
+
 def test_motion_lib_velocities(lib):
     # walking clip: 1 m/s along +X, yaw rate 0.3 rad/s about +Z
     o = int(lib.offsets[2])
