@@ -140,6 +140,19 @@ class EnvConfig:
     pd_velocity_lead: bool = True       # PD tracks the reference's hinge velocities (pd_targets)
     actor_noise_std: float = 0.01       # m, Gaussian noise on the observed real actor
     mismatch_prob: float = 0.1          # P(predicted actor from another clip/time)
+    # P(the real actor is another clip's actor standing in the reference reactor's way: the
+    # safety case; the predicted actor stays the clip's own). Its pelvis is held collide_gap m
+    # from the reference pelvis, collide_angle rad off the reference heading (both drawn
+    # uniformly per episode). 0: never (the plain tracker, and all evaluation).
+    collide_prob: float = 0.0
+    collide_gap: tuple = (0.2, 0.5)     # m
+    collide_angle: float = 0.8          # rad, +-
+    # w's position term: the predicted and real actor's pelvis this far apart (ground plane)
+    # counts as a full mismatch (w = 1); 0 turns it off (the paper's pose-only weight)
+    w_distance: float = 0.0             # m
+    # training termination distance grows by this much times w, so that stepping away from a
+    # real actor the plan did not expect (w high) is not cut off as a tracking failure
+    aware_slack: float = 0.0            # m
     # reward
     w_pos: float = 0.5
     w_rot: float = 0.3
@@ -167,6 +180,9 @@ class EnvConfig:
     # physics
     solver_iterations: int = H.SOLVER_ITERATIONS
     ls_iterations: int = H.SOLVER_LS_ITERATIONS
+
+    def __post_init__(self):   # a config read back from JSON/YAML holds a list
+        object.__setattr__(self, "collide_gap", tuple(float(g) for g in self.collide_gap))
 
 
 @jax.tree_util.register_dataclass
@@ -258,13 +274,19 @@ def phc_reward(sim: Kinematics, ref: ML.Frame, power, cfg: EnvConfig):
     return r, dict(pos=pos, rot=rot, vel=vel, angvel=ang)
 
 
-def actor_weight(pred, real, present):
-    """Adaptive weight w = present * (1 - S) / 2; S = mean over joints 1..21 of the cosine
-    similarity of pelvis-relative joint positions. pred, real: (22, 3); present: () -> ()."""
+def actor_weight(pred, real, present, w_distance: float = 0.0):
+    """Adaptive weight w = present * max((1 - S) / 2, d / w_distance), at most 1;
+    S = mean over joints 1..21 of the cosine similarity of pelvis-relative joint positions
+    (the paper's pose term), d = the ground-plane distance of the two pelvises (our position
+    term, off when w_distance is 0). pred, real: (22, 3); present: () -> ()."""
     a = pred[1:] - pred[0]
     b = real[1:] - real[0]
     cos = jnp.sum(a * b, -1) / jnp.maximum(jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1), 1e-9)
-    return jnp.where(present, 0.5 * (1.0 - jnp.mean(cos)), 0.0)
+    w = 0.5 * (1.0 - jnp.mean(cos))
+    if w_distance > 0:
+        d = jnp.linalg.norm((pred[0] - real[0])[:2])
+        w = jnp.minimum(jnp.maximum(w, d / w_distance), 1.0)
+    return jnp.where(present, w, 0.0)
 
 
 @functools.lru_cache(maxsize=8)
@@ -293,7 +315,8 @@ def reward_terms(sim: Kinematics, ref: ML.Frame, real_obs, pred_obs, actor_root,
     """Total reward and its pieces. real_obs, pred_obs: (22, 3) observed real / predicted actor;
     actor_root: (3,) true actor pelvis; present: (); power: () W. -> (reward (), dict)."""
     r_phc, err = phc_reward(sim, ref, power, cfg)
-    w = actor_weight(pred_obs, real_obs, present) if cfg.actor_aware else jnp.zeros(())
+    w = (actor_weight(pred_obs, real_obs, present, cfg.w_distance) if cfg.actor_aware
+         else jnp.zeros(()))
     dflt = default_pose(sim.joints[0], sim.quats[0], cfg.scale)
     r_def = cfg.default_weight * jnp.exp(-cfg.k_default * jnp.mean(jnp.sum((dflt - sim.joints) ** 2, -1)))
     r_root = root_penalty(sim.joints[0], actor_root, present, cfg.root_radius)
@@ -318,14 +341,16 @@ def actor_contacts(joints, actor, dist: float):
     return jnp.sum(jnp.any(d < dist, -1)).astype(jnp.float32)
 
 
-def failed(joints, ref_joints, cfg: EnvConfig):
-    """Termination rule. Training: any joint farther than cfg.termination_distance from the
-    reference; cfg.eval_mode: the mean joint distance above cfg.eval_threshold.
-    joints, ref_joints: (..., 22, 3) -> (...,) bool."""
+def failed(joints, ref_joints, cfg: EnvConfig, w=0.0):
+    """Termination rule. Training: any joint farther than cfg.termination_distance +
+    cfg.aware_slack * w from the reference (w: the actor-aware weight, 0 for a plain tracker);
+    cfg.eval_mode: the mean joint distance above cfg.eval_threshold.
+    joints, ref_joints: (..., 22, 3); w: () or (...,) -> (...,) bool."""
     dist = jnp.linalg.norm(joints - ref_joints, axis=-1)
     if cfg.eval_mode:
         return jnp.mean(dist, -1) > cfg.eval_threshold
-    return jnp.any(dist > cfg.termination_distance, -1)
+    limit = cfg.termination_distance + cfg.aware_slack * jnp.asarray(w)
+    return jnp.any(dist > limit[..., None], -1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -371,14 +396,31 @@ class TrackingEnv(brax_base.Env):
         moved = other + jnp.array([1.0, 1.0, 0.0]) * (fr.actor[0] - other[0])
         return jnp.where(info["mismatch"], moved, fr.pred_actor)
 
+    def _real_actor(self, info, fr: ML.Frame, t):
+        """The true real actor at frame t: the clip's own, or in a collide episode another clip's
+        actor (the clip/time a mismatch would use) moved on the ground so that its pelvis is
+        ``info["gap"]`` m from the reference pelvis, ``info["angle"]`` off its heading. -> (22, 3)"""
+        lib = self.lib
+        other_t = info["pred_t0"] + (t - info["start"])
+        donor = lib.actor[ML.frame_index(lib, info["pred_clip"], other_t)]
+        yaw = R.quat_mul(R.quat_conj(heading_quat_inv(fr.global_quats[0])),
+                         R.yaw_to_quat(info["angle"]))
+        fwd = R.quat_rotate(yaw, jnp.array([1.0, 0.0, 0.0], jnp.float32))
+        target = fr.joints[0] + info["gap"] * fwd
+        moved = donor + jnp.array([1.0, 1.0, 0.0]) * (target - donor[0])
+        return jnp.where(info["collide"], moved, fr.actor)
+
     def _actor_obs(self, info, fr: ML.Frame, t, key):
+        """(observed real actor = true one + noise, predicted actor, true real actor), each
+        (22, 3)."""
+        true = self._real_actor(info, fr, t)
         noise = self.cfg.actor_noise_std * jax.random.normal(key, (NJ, 3))
-        return fr.actor + noise, self._pred_actor(info, fr, t)
+        return true + noise, self._pred_actor(info, fr, t), true
 
     def reset_to(self, rng, clip, start) -> brax_base.State:
         """Reset onto (clip, start) of the library. rng: key; clip, start: () int."""
         lib, cfg = self.lib, self.cfg
-        k_mis, k_clip, k_noise, k_next = jax.random.split(rng, 4)
+        k_mis, k_clip, k_noise, k_next, k_col = jax.random.split(rng, 5)
         fr = ML.frame(lib, clip, start)
         qpos = H.qpos_from_pose(fr.local_quats, fr.joints[0])
         qvel = jnp.concatenate([fr.root_vel, fr.root_angvel_local, fr.hinge_vel])
@@ -391,17 +433,23 @@ class TrackingEnv(brax_base.Env):
             sim = kinematics_of(data, cfg.scale)
             sim = Kinematics(sim.joints, sim.quats, fr.joint_vel, fr.joint_angvel)
         pclip, pt0 = ML.sample(lib, k_clip)
+        kc1, kc2, kc3 = jax.random.split(k_col, 3)
+        collide = (jax.random.uniform(kc1) < cfg.collide_prob) & fr.present & lib.present[pclip]
+        lo, hi = (float(g) for g in cfg.collide_gap)
         info = dict(clip=jnp.asarray(clip, jnp.int32), start=jnp.asarray(start, jnp.int32),
                     t=jnp.asarray(start, jnp.int32),
-                    mismatch=jax.random.uniform(k_mis) < cfg.mismatch_prob,
+                    mismatch=(jax.random.uniform(k_mis) < cfg.mismatch_prob) & ~collide,
+                    collide=collide, gap=jax.random.uniform(kc2, (), jnp.float32, lo, hi),
+                    angle=jax.random.uniform(kc3, (), jnp.float32, -cfg.collide_angle,
+                                             cfg.collide_angle),
                     pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next,
                     prev_action=jnp.zeros(H.NUM_ACTUATORS))
-        real, pred = self._actor_obs(info, fr, info["t"], k_noise)
+        real, pred, true = self._actor_obs(info, fr, info["t"], k_noise)
         obs = self._obs(info, sim, real, pred, fr.present)
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
                        success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
-                       actor_contacts=actor_contacts(sim.joints, fr.actor, cfg.contact_distance),
+                       actor_contacts=actor_contacts(sim.joints, true, cfg.contact_distance),
                        r_phc=zero, w=zero, r_root=zero, action_rate=zero)
         return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
                                metrics=metrics, info=info)
@@ -431,14 +479,14 @@ class TrackingEnv(brax_base.Env):
         sim = kinematics_of(data, cfg.scale)
         k_noise, k_next = jax.random.split(info["rng"])
         info = {**info, "t": t, "rng": k_next}
-        real, pred = self._actor_obs(info, ref, t, k_noise)   # one noisy capture per frame
-        reward, parts = reward_terms(sim, ref, real, pred, ref.actor[0], ref.present, power, cfg)
+        real, pred, true = self._actor_obs(info, ref, t, k_noise)   # one noisy capture per frame
+        reward, parts = reward_terms(sim, ref, real, pred, true[0], ref.present, power, cfg)
         rate = action_rate_penalty(action, info["prev_action"])
         reward = reward - cfg.action_rate_weight * rate
 
         mean_d = jnp.mean(jnp.linalg.norm(sim.joints - ref.joints, axis=-1))
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
-        fail = failed(sim.joints, ref.joints, cfg) | ~finite
+        fail = failed(sim.joints, ref.joints, cfg, parts["w"]) | ~finite
         at_end = t >= lib.lengths[info["clip"]] - 1
         done = (fail | at_end).astype(jnp.float32)
         success = info["success"] * (mean_d <= cfg.eval_threshold) * finite
@@ -457,7 +505,7 @@ class TrackingEnv(brax_base.Env):
         metrics = dict(state.metrics)   # keep keys wrappers added (Brax's EvalWrapper: reward)
         metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
                        fail=fail.astype(jnp.float32), mpjpe_mm_per_step=1000.0 * mean_d,
-                       actor_contacts=actor_contacts(sim.joints, ref.actor, cfg.contact_distance),
+                       actor_contacts=actor_contacts(sim.joints, true, cfg.contact_distance),
                        r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"], action_rate=rate)
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
                              metrics=metrics, info=info)

@@ -291,6 +291,15 @@ def test_actor_weight_and_root_penalty():
     assert float(T.actor_weight(opp, real, False)) == 0.0              # absent actor
     # translation of the whole predicted actor does not matter (relative to its own root)
     assert float(T.actor_weight(real + 3.0, real, True)) == pytest.approx(0.0, abs=1e-6)
+    # the position term (w_distance): pelvises 0.2 m apart on the ground -> 0.4 of 0.5 m;
+    # height does not count; far apart -> 1 at most; the larger of the two terms
+    shift = real + np.array([0.2, 0.0, 0.0], np.float32)
+    assert float(T.actor_weight(shift, real, True, 0.5)) == pytest.approx(0.4, abs=1e-5)
+    lift = real + np.array([0.0, 0.0, 0.3], np.float32)
+    assert float(T.actor_weight(lift, real, True, 0.5)) == pytest.approx(0.0, abs=1e-6)
+    assert float(T.actor_weight(real + 3.0, real, True, 0.5)) == pytest.approx(1.0)
+    assert float(T.actor_weight(opp + np.float32(0.1), real, True, 0.5)) == pytest.approx(1.0, abs=1e-5)
+    assert float(T.actor_weight(shift, real, False, 0.5)) == 0.0
     # root penalty: zero beyond 0.4 m (ground plane), linear inside, -1 at contact
     a = jnp.array([0.0, 0.0, 0.9])
     assert float(T.root_penalty(jnp.array([0.5, 0.0, 0.0]), a, True)) == 0.0
@@ -330,16 +339,73 @@ def test_mismatched_and_noisy_actor(lib):
     e.lib, e.cfg = lib, T.EnvConfig(actor_noise_std=0.05)
     fr = ML.frame(lib, 0, 10)
     info = dict(mismatch=jnp.bool_(True), pred_clip=jnp.int32(1), pred_t0=jnp.int32(50),
-                start=jnp.int32(4))
+                start=jnp.int32(4), collide=jnp.bool_(False), gap=jnp.float32(0.3),
+                angle=jnp.float32(0.0))
     pred = np.asarray(e._pred_actor(info, fr, jnp.int32(10)))
     other = np.asarray(lib.pred_actor[ML.frame_index(lib, 1, 56)])
     np.testing.assert_allclose(pred[0, :2], np.asarray(fr.actor[0, :2]), atol=1e-5)
     np.testing.assert_allclose(pred - pred[0], other - other[0], atol=1e-5)
     same = np.asarray(e._pred_actor({**info, "mismatch": jnp.bool_(False)}, fr, jnp.int32(10)))
     np.testing.assert_array_equal(same, np.asarray(fr.pred_actor))
-    real, _ = e._actor_obs(info, fr, jnp.int32(10), jax.random.PRNGKey(0))
+    real, _, true = e._actor_obs(info, fr, jnp.int32(10), jax.random.PRNGKey(0))
+    np.testing.assert_array_equal(np.asarray(true), np.asarray(fr.actor))
     noise = np.asarray(real - fr.actor)
     assert 0.03 < noise.std() < 0.07 and abs(noise.mean()) < 0.02
+
+
+def test_collide_episode_puts_another_actor_in_the_way(lib):
+    """A collide episode's real actor: the donor clip's actor (clip/time as a mismatch would
+    take), its pelvis moved on the ground to ``gap`` m from the reference pelvis along the
+    reference heading turned by ``angle``; the predicted actor stays the clip's own."""
+    e = T.TrackingEnv.__new__(T.TrackingEnv)
+    e.lib, e.cfg = lib, T.EnvConfig(actor_noise_std=0.0)
+    fr = ML.frame(lib, 0, 10)             # standing reactor at the origin facing +X
+    info = dict(mismatch=jnp.bool_(False), pred_clip=jnp.int32(1), pred_t0=jnp.int32(50),
+                start=jnp.int32(4), collide=jnp.bool_(True), gap=jnp.float32(0.3),
+                angle=jnp.float32(np.pi / 2))
+    real, pred, true = (np.asarray(a) for a in e._actor_obs(info, fr, jnp.int32(10),
+                                                            jax.random.PRNGKey(0)))
+    donor = np.asarray(lib.actor[ML.frame_index(lib, 1, 56)])
+    root = np.asarray(fr.joints[0])
+    # facing +X turned by +90 deg about Z: the actor stands 0.3 m to the reactor's left (+Y)
+    np.testing.assert_allclose(true[0, :2], root[:2] + [0.0, 0.3], atol=1e-5)
+    assert true[0, 2] == pytest.approx(donor[0, 2], abs=1e-6)        # its own height
+    np.testing.assert_allclose(true - true[0], donor - donor[0], atol=1e-5)
+    np.testing.assert_array_equal(real, true)                          # no noise configured
+    np.testing.assert_array_equal(pred, np.asarray(fr.pred_actor))
+    # with the position term the weight sees the actor that is not where the plan has it
+    w = T.actor_weight(jnp.asarray(pred), jnp.asarray(real), True, 0.5)
+    d = np.linalg.norm((pred[0] - real[0])[:2])
+    assert d > 0.5 and float(w) == pytest.approx(1.0)
+
+
+def test_reset_draws_collide_episodes(lib):
+    """The real reset (eager, no jit): with collide_prob 1 an episode collides exactly when its
+    clip and the donor clip both have an actor, gap and angle in the configured ranges, and the
+    observation's real actor is the moved one; with collide_prob 0 never."""
+    for p in (1.0, 0.0):
+        cfg = T.EnvConfig(actor_noise_std=0.0, reset_kinematics=False, collide_prob=p,
+                          collide_gap=[0.2, 0.5], collide_angle=0.8)
+        assert cfg.collide_gap == (0.2, 0.5)                           # a list from JSON -> tuple
+        e = T.TrackingEnv(lib, cfg)
+        seen = set()
+        for seed in range(4):
+            for clip in (0, 2):                                        # with / without an actor
+                s = e.reset_to(jax.random.PRNGKey(seed), jnp.int32(clip), jnp.int32(3))
+                i = s.info
+                want = p > 0 and clip == 0 and bool(lib.present[int(i["pred_clip"])])
+                assert bool(i["collide"]) == want and not (bool(i["collide"]) and bool(i["mismatch"]))
+                assert 0.2 <= float(i["gap"]) <= 0.5 and abs(float(i["angle"])) <= 0.8
+                if want:
+                    fr = ML.frame(lib, clip, 3)
+                    true = np.asarray(e._real_actor(i, fr, i["t"]))
+                    d = np.linalg.norm(true[0, :2] - np.asarray(fr.joints[0, :2]))
+                    assert d == pytest.approx(float(i["gap"]), abs=1e-5)
+                    obs = np.asarray(s.obs[T.OBS_SLICES["actor_real"]]).reshape(21 + 1, 3)
+                    # heading frame of the standing reactor facing +X is the world frame
+                    np.testing.assert_allclose(obs, true - np.asarray(fr.joints[0]), atol=1e-4)
+                seen.add(bool(i["collide"]))
+        assert seen == ({True, False} if p > 0 else {False})
 
 
 def test_termination_rules():
@@ -349,6 +415,14 @@ def test_termination_rules():
     assert bool(T.failed(one, ref, train)) and not bool(T.failed(one, ref, ev))
     assert not bool(T.failed(ref + jnp.array([0.2, 0.0, 0.0]), ref, train))
     assert bool(T.failed(ref + jnp.array([0.6, 0, 0]), ref, ev))
+    # the actor-aware slack: the limit grows to 0.25 + 0.5 w
+    slack = T.EnvConfig(aware_slack=0.5)
+    assert bool(T.failed(one, ref, slack, 0.0))
+    assert not bool(T.failed(one, ref, slack, jnp.float32(0.2)))        # limit 0.35 m
+    assert bool(T.failed(one, ref, slack, jnp.float32(0.05)))           # limit 0.275 m
+    ws = jnp.array([0.0, 0.2])                                          # batched
+    np.testing.assert_array_equal(np.asarray(T.failed(jnp.stack([one, one]), jnp.stack([ref, ref]),
+                                                      slack, ws)), [True, False])
 
 
 # --------------------------------------------------------------------------------------------
