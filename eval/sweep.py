@@ -204,6 +204,79 @@ def sweep_ground_truth(test: dict, ev, seeds: int, iv_every: int, gt_cd: dict) -
     return summarise([_metrics(ev, gt, gt, actor, texts, gt_cd, iv_every, s) for s in range(seeds)])
 
 
+# ----------------------------------------------------------------------------- text
+
+
+class CachedTexts:
+    """Frozen-encoder embeddings of a fixed set of prompts, read from the project's text cache.
+
+    ``encode(texts)`` (N strings -> (N, E)) is what ``eval.evaluator.Evaluator`` asks of a text
+    encoder; ``embed(prompt)`` is the zero vector for "" (no prompt), as ``TextEncoder.embed``.
+    """
+
+    def __init__(self, table: dict[str, np.ndarray], dim: int):
+        self.table, self.dim = table, int(dim)
+
+    def encode(self, texts) -> np.ndarray:
+        missing = [t for t in texts if t not in self.table]
+        if missing:
+            raise ValueError(f"no cached embedding for prompt {missing[0]!r}")
+        return np.stack([self.table[t] for t in texts]).astype(np.float32)
+
+    def embed(self, prompt) -> np.ndarray:
+        if not prompt or not prompt.strip():
+            return np.zeros(self.dim, np.float32)
+        return self.encode([prompt])[0]
+
+
+def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
+    """Embeddings of ``texts`` via the cache file ``cache`` (the npz ``train.planner.embed_texts``
+    reads and writes). Prompts missing from it are encoded (this needs the encoder) and the file
+    is rewritten with the union, so nothing another command cached is lost."""
+    want = sorted(set(texts))
+    have: dict[str, np.ndarray] = {}
+    cache = Path(cache)
+    if cache.exists():
+        with np.load(cache, allow_pickle=False) as f:
+            if str(f["encoder"]) == encoder and int(f["max_length"]) == max_length:
+                have = {str(t): e for t, e in zip(f["texts"], np.asarray(f["embeddings"]))}
+    missing = [t for t in want if t not in have]
+    if missing:
+        from humanx_jax.text import TextEncoder
+
+        enc = TextEncoder.load(encoder, max_length=max_length)
+        for t, e in zip(missing, enc.encode(missing)):
+            have[t] = np.asarray(e, np.float32)
+        from humanx_jax.motion import atomic_write
+
+        names = sorted(have)
+
+        def _write(tmp):
+            with open(tmp, "wb") as fh:
+                np.savez(fh, texts=np.array(names, dtype=np.str_),
+                         embeddings=np.stack([have[t] for t in names]).astype(np.float32),
+                         encoder=np.array(encoder), max_length=np.int64(max_length))
+
+        cache.parent.mkdir(parents=True, exist_ok=True)
+        atomic_write(cache, _write)
+    dim = len(next(iter(have.values()))) if have else 0
+    return CachedTexts({t: have[t] for t in want}, dim)
+
+
+def test_split_texts(planner, texts) -> np.ndarray:
+    """(N, E) embeddings of the test prompts (zeros where a clip has none) through the text
+    cache of the planner's config (``data.cache_dir/text_<encoder>.npz``): the encoder is
+    loaded only for prompts missing there, so a machine without the encoder package (a GPU
+    image) runs the sweep from a cache made elsewhere. texts: N strings."""
+    c = planner.cfg
+    cache = Path(c.data.cache_dir) / f"text_{Path(c.text.encoder).name}.npz"
+    prompts = [t for t in texts if t and t.strip()]
+    if not prompts:
+        return np.zeros((len(texts), c.denoiser.text_dim), np.float32)
+    enc = cached_texts(prompts, c.text.encoder, c.text.max_length, cache)
+    return np.stack([enc.embed(t) for t in texts]).astype(np.float32)
+
+
 def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
               frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
               progress: bool = True, physics=None, tracker=None, replan_every: int = 10) -> dict:
@@ -213,7 +286,6 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     seconds of each row too."""
     from eval.evaluator import Evaluator
     from humanx_jax.react import ASSETS, default_planner_path, use_physics
-    from humanx_jax.text import TextEncoder
 
     if seeds < 2:
         raise ValueError(f"--seeds {seeds}: the 95% interval needs at least 2 seeds")
@@ -222,8 +294,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
     ev = Evaluator.load(evaluator or ASSETS / "evaluator")
     test = load_test_split(n_clips, data_seed, frames, max_clips)
-    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
-    text = np.stack([enc.embed(t) for t in test["texts"]])
+    text = test_split_texts(planner, test["texts"])
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
     gt_cd = cross_distance_reference(test["reactor"], test["actor"])
     name = "ours" if meta.get("kind") == "planner" else str(meta.get("kind"))

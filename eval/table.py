@@ -47,6 +47,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from eval.sweep import CachedTexts, cached_texts
 from humanx_jax.config import BASELINE_KINDS, Config, load_config, to_dict
 
 TABLE_VERSION = 1
@@ -203,62 +204,6 @@ def arch_key(cfg: Config) -> str:
 
 
 # ----------------------------------------------------------------------------- text
-
-
-class CachedTexts:
-    """Frozen-encoder embeddings of a fixed set of prompts, read from the project's text cache.
-
-    ``encode(texts)`` (N strings -> (N, E)) is what ``eval.evaluator.Evaluator`` asks of a text
-    encoder; ``embed(prompt)`` is the zero vector for "" (no prompt), as ``TextEncoder.embed``.
-    """
-
-    def __init__(self, table: dict[str, np.ndarray], dim: int):
-        self.table, self.dim = table, int(dim)
-
-    def encode(self, texts) -> np.ndarray:
-        missing = [t for t in texts if t not in self.table]
-        if missing:
-            raise ValueError(f"no cached embedding for prompt {missing[0]!r}")
-        return np.stack([self.table[t] for t in texts]).astype(np.float32)
-
-    def embed(self, prompt) -> np.ndarray:
-        if not prompt or not prompt.strip():
-            return np.zeros(self.dim, np.float32)
-        return self.encode([prompt])[0]
-
-
-def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
-    """Embeddings of ``texts`` via the cache file ``cache`` (the npz ``train.planner.embed_texts``
-    reads and writes). Prompts missing from it are encoded (this needs the encoder) and the file
-    is rewritten with the union, so nothing another command cached is lost."""
-    want = sorted(set(texts))
-    have: dict[str, np.ndarray] = {}
-    cache = Path(cache)
-    if cache.exists():
-        with np.load(cache, allow_pickle=False) as f:
-            if str(f["encoder"]) == encoder and int(f["max_length"]) == max_length:
-                have = {str(t): e for t, e in zip(f["texts"], np.asarray(f["embeddings"]))}
-    missing = [t for t in want if t not in have]
-    if missing:
-        from humanx_jax.text import TextEncoder
-
-        enc = TextEncoder.load(encoder, max_length=max_length)
-        for t, e in zip(missing, enc.encode(missing)):
-            have[t] = np.asarray(e, np.float32)
-        from humanx_jax.motion import atomic_write
-
-        names = sorted(have)
-
-        def _write(tmp):
-            with open(tmp, "wb") as fh:
-                np.savez(fh, texts=np.array(names, dtype=np.str_),
-                         embeddings=np.stack([have[t] for t in names]).astype(np.float32),
-                         encoder=np.array(encoder), max_length=np.int64(max_length))
-
-        cache.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write(cache, _write)
-    dim = len(next(iter(have.values()))) if have else 0
-    return CachedTexts({t: have[t] for t in want}, dim)
 
 
 # ----------------------------------------------------------------------------- physics

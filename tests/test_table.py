@@ -120,6 +120,29 @@ def test_cached_texts_keeps_the_union(tmp_path):
         assert sorted(map(str, f["texts"])) == sorted(["a bow", "a wave", new])
 
 
+def test_sweep_texts_come_from_the_cache(tmp_path):
+    """humanx eval's test prompts through the planner config's text cache: an encoder that does
+    not exist here is never loaded when the cache holds every prompt (the GPU image's case)."""
+    import dataclasses
+    import types
+
+    from eval.sweep import test_split_texts
+    from humanx_jax.config import Config
+
+    c = Config()
+    c = dataclasses.replace(c, data=dataclasses.replace(c.data, cache_dir=str(tmp_path)),
+                            text=dataclasses.replace(c.text, encoder="/no/such/encoder"))
+    emb = np.random.default_rng(1).normal(size=(2, c.denoiser.text_dim)).astype(np.float32)
+    np.savez(tmp_path / "text_encoder.npz", texts=np.array(["a wave", "a bow"]), embeddings=emb,
+             encoder=np.array("/no/such/encoder"), max_length=np.int64(c.text.max_length))
+    planner = types.SimpleNamespace(cfg=c)          # test_split_texts reads only .cfg
+    out = test_split_texts(planner, ["a bow", "", "a wave"])
+    np.testing.assert_array_equal(out, np.stack([emb[1], np.zeros_like(emb[0]), emb[0]]))
+    assert test_split_texts(planner, ["", ""]).shape == (2, c.denoiser.text_dim)
+    with pytest.raises(Exception, match="no/such/encoder"):   # a prompt the cache lacks
+        test_split_texts(planner, ["a jump"])
+
+
 def _row(**means):
     return {k: {"mean": v, "ci95": c} for k, (v, c) in means.items()}
 
