@@ -10,8 +10,14 @@ humanoid on the reference (``qpos = humanoid.qpos_from_pose(local rotations, roo
 from the reference's forward finite differences), and with probability
 ``config.mismatch_prob`` replaces the predicted actor by another clip's/time's predicted actor
 (its pose, moved in the ground plane so its root is at the real actor's root: a plausible place,
-the wrong motion -- the paper's "huge observation noise via mismatching"). ``info["t"]`` is the
-reference frame the humanoid is on.
+the wrong motion -- the paper's "huge observation noise via mismatching"). With probability
+``config.collide_prob`` (off by default) the episode is instead a *collide* episode: the real
+actor is another clip's actor, moved every frame so that its pelvis stands ``info["gap"]`` m
+from the reference reactor's pelvis (``config.collide_gap``, drawn per episode), ``info["angle"]``
+off the reference heading (within +-``config.collide_angle``), while the predicted actor stays
+the clip's own -- the safety case: following the reference walks through someone the plan did
+not expect (``envs.motion_lib.collision_course`` is the fixed-gap evaluation version).
+``info["t"]`` is the reference frame the humanoid is on.
 
 ``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
 reference frame's* hinge targets: ``ctrl = humanoid.pd_targets(qpos[7:], ref[t+1],
@@ -56,7 +62,10 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
     w = present * (1 - S) / 2,  S = mean over joints 1..21 of the cosine similarity of the
         predicted and the (noisy) real actor's joint positions relative to their own pelvis
         (the paper's S_C at the current frame; T = 1 in its average). w = 0 when they agree,
-        1/2 for orthogonal, 1 for opposite.
+        1/2 for orthogonal, 1 for opposite. With ``w_distance`` > 0 (ours, off by default):
+        w = present * min(1, max((1 - S) / 2, d / w_distance)), d the ground-plane distance of
+        the two pelvises -- the pose term alone cannot see an actor in the right pose at the
+        wrong place.
     r_default = 0.5 exp(-100 mean_j |p_default_j - p_j|^2): p_default the standing pose
         (arms down) at the simulated pelvis' ground position and heading, pelvis at standing
         height. (The paper writes exp(-100 |.|); we square it like PHC's position term --
@@ -69,7 +78,8 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
         term on frame-to-frame action changes; :func:`action_rate_penalty`).
 
 Termination: training (``config.eval_mode`` False): any joint more than
-``termination_distance`` (0.25 m) from ``ref[t]``; eval: the mean joint distance above
+``termination_distance`` (0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so that
+an actor-aware policy may leave the reference where the reward asks it to; eval: the mean joint distance above
 ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
 non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
 (1 while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that
