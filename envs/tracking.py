@@ -78,9 +78,9 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
         term on frame-to-frame action changes; :func:`action_rate_penalty`).
 
 Termination: training (``config.eval_mode`` False): any joint more than
-``termination_distance`` (0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so that
-an actor-aware policy may leave the reference where the reward asks it to; eval: the mean joint distance above
-``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
+``termination_distance`` (0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so
+that an actor-aware policy may leave the reference where the reward asks it to; eval: the mean
+joint distance above ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
 non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
 (1 while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that
 terminates by the rule or non-finite physics: summed over an episode, as Brax's evaluator does,
@@ -409,7 +409,8 @@ class TrackingEnv(brax_base.Env):
     def _real_actor(self, info, fr: ML.Frame, t):
         """The true real actor at frame t: the clip's own, or in a collide episode another clip's
         actor (the clip/time a mismatch would use) moved on the ground so that its pelvis is
-        ``info["gap"]`` m from the reference pelvis, ``info["angle"]`` off its heading. -> (22, 3)"""
+        ``info["gap"]`` m from the reference pelvis, ``info["angle"]`` off its heading.
+        -> (22, 3)"""
         lib = self.lib
         other_t = info["pred_t0"] + (t - info["start"])
         donor = lib.actor[ML.frame_index(lib, info["pred_clip"], other_t)]
