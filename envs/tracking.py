@@ -80,8 +80,8 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
 Termination: training (``config.eval_mode`` False): any joint more than
 ``termination_distance`` (0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so
 that an actor-aware policy may leave the reference where the reward asks it to; eval: the mean
-joint distance above ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
-non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
+joint distance above ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's
+last frame and on non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
 (1 while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that
 terminates by the rule or non-finite physics: summed over an episode, as Brax's evaluator does,
 it is 1 for a failed episode), ``mpjpe_mm_per_step`` (the same mean error; Brax's evaluator
