@@ -411,6 +411,8 @@ class TrackingEnv(brax_base.Env):
         actor (the clip/time a mismatch would use) moved on the ground so that its pelvis is
         ``info["gap"]`` m from the reference pelvis, ``info["angle"]`` off its heading.
         -> (22, 3)"""
+        if self.cfg.collide_prob <= 0:   # static: no collide episodes, nothing to compute
+            return fr.actor
         lib = self.lib
         other_t = info["pred_t0"] + (t - info["start"])
         donor = lib.actor[ML.frame_index(lib, info["pred_clip"], other_t)]

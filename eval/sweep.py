@@ -263,7 +263,7 @@ def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
     return CachedTexts({t: have[t] for t in want}, dim)
 
 
-def test_split_texts(planner, texts) -> np.ndarray:
+def prompt_embeddings(planner, texts) -> np.ndarray:
     """(N, E) embeddings of the test prompts (zeros where a clip has none) through the text
     cache of the planner's config (``data.cache_dir/text_<encoder>.npz``): the encoder is
     loaded only for prompts missing there, so a machine without the encoder package (a GPU
@@ -294,7 +294,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
     ev = Evaluator.load(evaluator or ASSETS / "evaluator")
     test = load_test_split(n_clips, data_seed, frames, max_clips)
-    text = test_split_texts(planner, test["texts"])
+    text = prompt_embeddings(planner, test["texts"])
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
     gt_cd = cross_distance_reference(test["reactor"], test["actor"])
     name = "ours" if meta.get("kind") == "planner" else str(meta.get("kind"))

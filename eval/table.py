@@ -203,9 +203,6 @@ def arch_key(cfg: Config) -> str:
     return _hash({k: d[k] for k in ("representation", "denoiser", "diffusion", "baseline")})
 
 
-# ----------------------------------------------------------------------------- text
-
-
 # ----------------------------------------------------------------------------- physics
 
 

@@ -126,7 +126,7 @@ def test_sweep_texts_come_from_the_cache(tmp_path):
     import dataclasses
     import types
 
-    from eval.sweep import test_split_texts
+    from eval.sweep import prompt_embeddings
     from humanx_jax.config import Config
 
     c = Config()
@@ -135,12 +135,12 @@ def test_sweep_texts_come_from_the_cache(tmp_path):
     emb = np.random.default_rng(1).normal(size=(2, c.denoiser.text_dim)).astype(np.float32)
     np.savez(tmp_path / "text_encoder.npz", texts=np.array(["a wave", "a bow"]), embeddings=emb,
              encoder=np.array("/no/such/encoder"), max_length=np.int64(c.text.max_length))
-    planner = types.SimpleNamespace(cfg=c)          # test_split_texts reads only .cfg
-    out = test_split_texts(planner, ["a bow", "", "a wave"])
+    planner = types.SimpleNamespace(cfg=c)          # prompt_embeddings reads only .cfg
+    out = prompt_embeddings(planner, ["a bow", "", "a wave"])
     np.testing.assert_array_equal(out, np.stack([emb[1], np.zeros_like(emb[0]), emb[0]]))
-    assert test_split_texts(planner, ["", ""]).shape == (2, c.denoiser.text_dim)
+    assert prompt_embeddings(planner, ["", ""]).shape == (2, c.denoiser.text_dim)
     with pytest.raises(Exception, match="no/such/encoder"):   # a prompt the cache lacks
-        test_split_texts(planner, ["a jump"])
+        prompt_embeddings(planner, ["a jump"])
 
 
 def _row(**means):

@@ -358,7 +358,7 @@ def test_collide_episode_puts_another_actor_in_the_way(lib):
     take), its pelvis moved on the ground to ``gap`` m from the reference pelvis along the
     reference heading turned by ``angle``; the predicted actor stays the clip's own."""
     e = T.TrackingEnv.__new__(T.TrackingEnv)
-    e.lib, e.cfg = lib, T.EnvConfig(actor_noise_std=0.0)
+    e.lib, e.cfg = lib, T.EnvConfig(actor_noise_std=0.0, collide_prob=0.5)
     fr = ML.frame(lib, 0, 10)             # standing reactor at the origin facing +X
     info = dict(mismatch=jnp.bool_(False), pred_clip=jnp.int32(1), pred_t0=jnp.int32(50),
                 start=jnp.int32(4), collide=jnp.bool_(True), gap=jnp.float32(0.3),
