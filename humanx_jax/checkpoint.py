@@ -82,12 +82,13 @@ def restore(directory, target=None, step: int | None = None):
 
 def _stored_tree(directory, step):
     """Array metadata tree (shapes, dtypes) of a step's state, without reading the arrays."""
+    # the handler, not ``StandardCheckpointer``: the checkpointer looks for a step-level
+    # ``_CHECKPOINT_METADATA`` inside the item folder and warns on every load when it is not there
     try:
-        meta = ocp.StandardCheckpointer().metadata(Path(directory).resolve() / str(step) / "state")
+        meta = ocp.StandardCheckpointHandler().metadata(Path(directory).resolve() / str(step) / "state")
     except Exception as e:  # noqa: BLE001
         raise CheckpointError(f"{directory} step {step}: corrupt checkpoint ({e})") from e
-    item = getattr(meta, "item_metadata", meta)
-    return getattr(item, "tree", item)
+    return getattr(meta, "tree", meta)
 
 
 def _check_match(directory, step, stored, target):
