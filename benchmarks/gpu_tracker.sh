@@ -11,7 +11,10 @@
 #   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
 # Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
 # run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
-# A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar.
+# A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar
+# (its log inside, as RUN/train_NAME.log): at most 8 files come back from $OUT, so each mode
+# leaves one or two there. The carry counts the tracked tree too (~15 MiB): with .whl (34 MiB)
+# and runs/data (9 MiB), carry only the run folders a call needs, not all of runs/tracker_gpu.
 # The wheels (not committed; .whl/ is ignored through .git/info/exclude), for the image's Python 3.12:
 #   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
 #     --platform manylinux_2_28_x86_64 --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 \
@@ -43,17 +46,20 @@ case $mode in
     timeout $((SECS + 60)) python3 -m humanx_jax.cli train tracker --out "runs/$RUN" \
       --max-seconds "$SECS" "${RES[@]}" "${CMUSET[@]}" "$@" 2>&1 | tr '\r' '\n' \
       | grep --line-buffered -v warp | awk '(NR%20==0 || !/step\/s/) {print; fflush()}' \
-      > "$OUT/train_$(basename $RUN).log"
-    tail -25 "$OUT/train_$(basename $RUN).log"
+      > "/tmp/train_$(basename $RUN).log"
+    tail -25 "/tmp/train_$(basename $RUN).log"
+    # the log travels inside the run's tar (at most 8 files come back from $OUT)
+    mkdir -p "runs/$RUN" && cp "/tmp/train_$(basename $RUN).log" "runs/$RUN/"
     # only the newest checkpoint comes back (three would be ~15 MB, near the 16-MiB file limit)
     ls -d "runs/$RUN"/checkpoints/*/ 2>/dev/null | sort -V | head -n -1 | xargs -r rm -rf
     tar -C runs -cf "$OUT/$(basename $RUN).tar" "$RUN" ;;
   setup) ;;
   sweep)
     t0=$(date +%s)
-    hx eval --json "$OUT/sweep.json" --report "$OUT/sweep" "$@" 2>&1 | tr '\r' '\n' | grep -v warp \
+    hx eval --json "$OUT/sweep.json" --report /tmp/sweep_report "$@" 2>&1 | tr '\r' '\n' | grep -v warp \
       | awk '(NR%20==0 || !/it\/s|s\/it/) {print; fflush()}' | tail -60
-    echo "sweep wall: $(( $(date +%s) - t0 )) s" ;;
+    echo "sweep wall: $(( $(date +%s) - t0 )) s"
+    [ -d /tmp/sweep_report ] && tar -C /tmp -cf "$OUT/sweep_report.tar" sweep_report ;;
   eval)   # eval NAME=runs/.../checkpoints ... [--max-frames N]
     python3 -m eval.tracking "$@" "${CMUSET[@]}" --json "$OUT/eval_trackers.json" 2>&1 | grep -v warp ;;
 esac
