@@ -2,7 +2,7 @@
 # The tracker's GPU work, through the device tool. Wheels for mujoco, mujoco-mjx, brax and the
 # few packages the GPU image lacks travel in .whl/ (see benchmarks/NOTES.md: "Tracker on the GPU");
 # the prebuilt CMU library (train.tracker.cmu_libraries' cache) and earlier run folders travel
-# under runs/. Usage (carry [".whl", "runs/data", "runs/tracker_gpu"]):
+# under runs/. Usage (carry [".whl", "runs/data", "runs/tracker_gpu/RUN" for each RUN it reads]):
 #   bash benchmarks/gpu_tracker.sh bench                       # humanx bench env + bench train
 #   bash benchmarks/gpu_tracker.sh bench_env [--envs N ...]    # humanx bench env only
 #   bash benchmarks/gpu_tracker.sh train RUN SECS [--set ...]  # one chunk of `humanx train tracker`
