@@ -55,7 +55,7 @@ case $mode in
     tar -C runs -cf "$OUT/$(basename $RUN).tar" "$RUN" ;;
   setup) ;;
   sweep)
-    t0=$(date +%s)
+    t0=$(date +%s); rm -rf /tmp/sweep_report
     hx eval --json "$OUT/sweep.json" --report /tmp/sweep_report "$@" 2>&1 | tr '\r' '\n' | grep -v warp \
       | awk '(NR%20==0 || !/it\/s|s\/it/) {print; fflush()}' | tail -60
     echo "sweep wall: $(( $(date +%s) - t0 )) s"

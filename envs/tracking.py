@@ -77,17 +77,17 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
         (the last term: clipped actions, 0 by default, not in PHC or the paper -- a smoothness
         term on frame-to-frame action changes; :func:`action_rate_penalty`).
 
-Termination: training (``config.eval_mode`` False): any joint more than
-``termination_distance`` (0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so
-that an actor-aware policy may leave the reference where the reward asks it to; eval: the mean
-joint distance above ``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's
-last frame and on non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success``
-(1 while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that
-terminates by the rule or non-finite physics: summed over an episode, as Brax's evaluator does,
-it is 1 for a failed episode), ``mpjpe_mm_per_step`` (the same mean error; Brax's evaluator
-divides ``*_per_step`` sums by the episode length), ``actor_contacts`` (reactor joints
-within ``contact_distance`` of the actor's bone segments: a cheap interpenetration proxy),
-and ``r_phc``, ``w``, ``r_root``.
+Termination: training (``config.eval_mode`` False): any joint more than ``termination_distance``
+(0.25 m) + ``aware_slack`` * w (0 by default) from ``ref[t]``, so that an actor-aware policy may
+leave the reference where the reward asks it to; eval: the mean joint distance above
+``eval_threshold`` (0.5 m, eval.metrics.success). Also done at the clip's last frame and on
+non-finite physics. ``state.metrics``: ``tracking_error_mm`` (mean joint error), ``success`` (1
+while the mean error has stayed <= 0.5 m this episode), ``fail`` (1 on the step that terminates
+by the rule or non-finite physics: summed over an episode, as Brax's evaluator does, it is 1 for
+a failed episode), ``mpjpe_mm_per_step`` (the same mean error; Brax's evaluator divides
+``*_per_step`` sums by the episode length), ``actor_contacts`` (reactor joints within
+``contact_distance`` of the actor's bone segments: a cheap interpenetration proxy), and
+``r_phc``, ``w``, ``r_root``.
 
 Episodes and Brax's wrappers: ``AutoResetWrapper`` resets a finished env by restoring the
 ``pipeline_state`` and ``obs`` its episode started from -- not ``info``. So on a step that ends
