@@ -83,7 +83,7 @@ from envs import tracking as T
 
 NJ = S.NUM_JOINTS
 FPS = 30.0
-WARMUP_DISTANCE = 1.2       # m, as planner.online.WARMUP_DISTANCE
+WARMUP_DISTANCE = S.WARMUP_DISTANCE   # m, where the waiting reactor stands (skeleton.py)
 FLOOR_SHIFT_MAX = 0.15      # m: a plan's floor correction is clipped to +-this (garbage plans)
 
 

@@ -154,6 +154,15 @@ _REST_LEG = _rest_chain([(1, 4), (4, 7)])
 _REST_TORSO = _rest_chain([(0, 3), (3, 6), (6, 9), (9, 12), (12, 15)])
 
 
+# Where the waiting reactor stands before the first plan (the paper's "masked prefix"): this far
+# (m, pelvis to pelvis) in front of the actor, facing it. 1.9 m is the median first-frame pelvis
+# distance of the built-in set's training split (10-90 %: 0.73-2.97 m). The planner carries the
+# relative motion of its first windows over from there: from 1.2 m (the earlier default) it ended
+# 0.3 m closer than the ground truth and walked into the actor in half the test interactions
+# (interpenetration 3,430 cm^3 against 415 from 1.9 m; benchmarks/NOTES.md, "Session 11").
+WARMUP_DISTANCE = 1.9
+
+
 def standing_pose(root_xy=(0.0, 0.0), yaw: float = 0.0, scale: float = 1.0) -> np.ndarray:
     """A relaxed standing pose (arms down at the sides), feet on the floor. -> (22, 3).
 

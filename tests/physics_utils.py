@@ -23,13 +23,14 @@ import numpy as np
 from envs import motion_lib as ML
 from envs import tracking as T
 from humanx_jax import policy as P
+from humanx_jax import skeleton as S
 from humanx_jax.config import load_config
 from humanx_jax.planner.model import Planner
 
 OPT0 = {"xla_backend_optimization_level": "0"}
 
 
-def standing_pair(frames: int, gap: float = 1.2):
+def standing_pair(frames: int, gap: float = S.WARMUP_DISTANCE):
     """Reactor standing at the origin facing +X (the humanoid's standing pose, soles on z=0) and
     an actor standing ``gap`` m in front facing it. -> (reactor, actor (frames, 22, 3),
     reactor local rotations (frames, 22, 4))."""

@@ -36,7 +36,7 @@ def bits():
 
 @pytest.fixture(scope="module")
 def standing_run(bits):
-    """T_RUN frames of a standing actor 1.2 m away through the jitted physics step."""
+    """T_RUN frames of a standing actor WARMUP_DISTANCE away through the jitted physics step."""
     system, params = bits
     _, actor, _ = standing_pair(T_RUN)
     text = jnp.zeros(system.text_dim)
@@ -90,7 +90,8 @@ def test_warmup_pose_matches_online_planner():
     np.testing.assert_allclose(np.asarray(I.warmup_joints(jnp.asarray(a), 1.0)), warmup_pose(a),
                                atol=1e-5)
     xy, yaw = I.warmup_xy_yaw(jnp.asarray(a))
-    np.testing.assert_allclose(np.asarray(xy), a[0, :2] - [1.2, 0.0], atol=1e-5)  # actor faces -X
+    np.testing.assert_allclose(np.asarray(xy), a[0, :2] - [S.WARMUP_DISTANCE, 0.0],
+                               atol=1e-5)                                    # actor faces -X
     assert abs(float(jnp.cos(yaw)) - 1.0) < 1e-5                                 # reactor faces +X
 
 
@@ -113,9 +114,9 @@ def test_jit_once_and_replan_cadence(bits, standing_run):
 
 def test_standing_reference_is_held(standing_run):
     """Zero policy + standing plans: the simulated reactor stays on the plan (hand-computable:
-    the standing pose 1.2 m in front of the actor, facing it, soles on the floor)."""
+    the standing pose WARMUP_DISTANCE in front of the actor, facing it, soles on the floor)."""
     actor, _, out = standing_run
-    want = ML.standing_motion(1, root_xy=(0.0, 0.0), yaw=0.0).joints[0]     # actor at (1.2, 0)
+    want = ML.standing_motion(1, root_xy=(0.0, 0.0), yaw=0.0).joints[0]     # actor at (WARMUP_DISTANCE, 0)
     assert not out["reset"].any() and int(out["events"][-1]) == 0
     assert out["error"].max() < 0.03                                       # m, sim vs target
     assert np.abs(out["target"] - want).max() < 0.03                       # target = standing

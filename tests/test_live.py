@@ -19,7 +19,7 @@ from humanx_jax.live import protocol as P
 from humanx_jax.live.loop import LiveLoop, LoopConfig, frame_json, standing_at, warmup_pose
 from humanx_jax.live.server import LiveServer, make_source, start_in_thread
 from humanx_jax.live.sources import FileSource, StreamSource
-from humanx_jax.skeleton import JOINT_INDEX, JOINT_NAMES, standing_pose
+from humanx_jax.skeleton import JOINT_INDEX, JOINT_NAMES, WARMUP_DISTANCE, standing_pose
 
 
 def _strict(text: str) -> dict:
@@ -229,8 +229,8 @@ def test_serve_refuses_remote_host_without_flag():
 def test_warmup_pose_faces_actor():
     a = standing_at((0.0, 0.0), 0.0)
     w = warmup_pose(a)
-    assert abs(w[0, 0] - 1.2) < 1e-5 and abs(w[0, 1]) < 1e-5
-    np.testing.assert_allclose(w, standing_pose((1.2, 0.0), np.pi), atol=1e-5)
+    assert abs(w[0, 0] - WARMUP_DISTANCE) < 1e-5 and abs(w[0, 1]) < 1e-5
+    np.testing.assert_allclose(w, standing_pose((WARMUP_DISTANCE, 0.0), np.pi), atol=1e-5)
 
 
 class NaNStepper:

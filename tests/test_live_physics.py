@@ -77,7 +77,7 @@ def test_server_streams_the_simulated_reactor(online, stepper):
         with connect(th.url) as ws:
             hello = _strict(ws.recv(timeout=10))
             assert hello["type"] == "hello" and hello["stepper"] == "physics"
-            _, actor, _ = standing_pair(1, gap=1.2)
+            _, actor, _ = standing_pair(1)   # WARMUP_DISTANCE away
             for i in range(75):
                 rows = actor[0].tolist()
                 if i in (40, 41):
@@ -106,7 +106,8 @@ def test_server_streams_the_simulated_reactor(online, stepper):
     assert stats["stepper"] == "physics" and stats["plans"] > 0 and stats["stepper_nan"] == 0
     reactor = np.array([f["reactor"] for f in with_actor])
     assert np.isfinite(reactor).all()
-    # the simulated reactor stands 1.2 m in front of the actor (at the origin), soles on the floor
+    # the simulated reactor stands WARMUP_DISTANCE in front of the actor (at the origin), soles on
+    # the floor
     assert np.abs(reactor[:, 0, 2] - H.standing_root_height()).max() < 0.04
     assert np.abs(reactor[:, [10, 11], 2]).max() < 0.03
     assert np.abs(reactor[:, 0, :2]).max() < 0.1

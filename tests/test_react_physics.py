@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from humanx_jax import react
+from humanx_jax.skeleton import WARMUP_DISTANCE
 from tests.physics_utils import random_tracker, save_planner, tiny_planner
 
 REPO = Path(__file__).resolve().parents[1]
@@ -97,11 +98,11 @@ def test_react_physics_cli_writes_npz_metrics_and_mujoco_video(ckpts, tmp_path):
     assert reactor.shape == actor.shape == (30, 22, 3) and np.isfinite(reactor).all()
     assert inter.reactor.rotations.shape == (30, 22, 4)
     # the reactor is the simulation: standing (zero policy holds the standing plans), soles on
-    # the floor, 1.2 m in front of where the actor started
+    # the floor, WARMUP_DISTANCE in front of where the actor started
     assert np.abs(reactor[:, 0, 2] - 0.92).max() < 0.03
     assert np.abs(reactor[:, [10, 11], 2]).max() < 0.03
     start = actor[0, 0, :2]
-    assert 1.0 < np.linalg.norm(reactor[0, 0, :2] - start) < 1.4
+    assert abs(np.linalg.norm(reactor[0, 0, :2] - start) - WARMUP_DISTANCE) < 0.2
     m = json.loads((tmp_path / "react.physics.json").read_text())
     assert m["frames"] == 30 and m["warmup_frames"] == 4 and m["plans"] == 6   # 4, 9, ..., 29
     assert m["physics_events"] == 0 and m["bad_plans"] == 0

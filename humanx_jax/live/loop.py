@@ -34,9 +34,7 @@ import numpy as np
 
 from humanx_jax.live.protocol import FPS
 from humanx_jax.live.sources import ActorSample
-from humanx_jax.skeleton import standing_pose
-
-WARMUP_DISTANCE = 1.2  # m, as planner.online.WARMUP_DISTANCE
+from humanx_jax.skeleton import WARMUP_DISTANCE, standing_pose
 
 
 class ReactorStepper(Protocol):

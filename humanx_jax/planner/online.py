@@ -16,9 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from humanx_jax.planner.model import Planner
-from humanx_jax.skeleton import heading_yaw, standing_pose
-
-WARMUP_DISTANCE = 1.2  # m between the actor's and the waiting reactor's pelvis
+from humanx_jax.skeleton import WARMUP_DISTANCE, heading_yaw, standing_pose
 
 
 def warmup_pose(actor_frame, scale: float = 1.0) -> np.ndarray:
