@@ -263,18 +263,37 @@ def cached_texts(texts, encoder: str, max_length: int, cache) -> CachedTexts:
     return CachedTexts({t: have[t] for t in want}, dim)
 
 
-def prompt_embeddings(planner, texts) -> np.ndarray:
-    """(N, E) embeddings of the test prompts (zeros where a clip has none) through the text
-    cache of the planner's config (``data.cache_dir/text_<encoder>.npz``): the encoder is
+def prompt_texts(planner, texts) -> CachedTexts:
+    """The frozen encoder's embeddings of the prompts in ``texts`` (N strings; "" = none) through
+    the text cache of the planner's config (``data.cache_dir/text_<encoder>.npz``): the encoder is
     loaded only for prompts missing there, so a machine without the encoder package (a GPU
-    image) runs the sweep from a cache made elsewhere. texts: N strings."""
+    image) runs the sweep from a cache made elsewhere."""
     c = planner.cfg
     cache = Path(c.data.cache_dir) / f"text_{Path(c.text.encoder).name}.npz"
     prompts = [t for t in texts if t and t.strip()]
-    if not prompts:
-        return np.zeros((len(texts), c.denoiser.text_dim), np.float32)
-    enc = cached_texts(prompts, c.text.encoder, c.text.max_length, cache)
+    return cached_texts(prompts, c.text.encoder, c.text.max_length, cache)
+
+
+def prompt_embeddings(planner, texts) -> np.ndarray:
+    """(N, E) embeddings of the test prompts (zeros where a clip has none), via
+    :func:`prompt_texts`. texts: N strings."""
+    if not any(t and t.strip() for t in texts):
+        return np.zeros((len(texts), planner.cfg.denoiser.text_dim), np.float32)
+    enc = prompt_texts(planner, texts)
     return np.stack([enc.embed(t) for t in texts]).astype(np.float32)
+
+
+def load_evaluator(directory, encoder: str, max_length: int, texts: CachedTexts | None = None):
+    """``Evaluator.load(directory)``; when its text side is the frozen encoder ``encoder`` at
+    TextEncoder's default 64 tokens (``max_length``), it gets the cached embeddings ``texts``
+    (:func:`prompt_texts`, covering every sentence it will be asked for) as its text encoder
+    instead of loading the encoder again."""
+    from eval.evaluator import Evaluator
+    from humanx_jax import checkpoint as ckpt
+
+    same = ckpt.read_meta(directory).get("config", {}).get("text_model") == encoder and \
+        max_length == 64
+    return Evaluator.load(directory, text_encoder=texts if same and texts is not None else None)
 
 
 def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
@@ -284,7 +303,6 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
     MJX (:func:`physics_react_fn`). Returns {"rows", "config", "seconds"}; "config" holds the
     seconds of each row too."""
-    from eval.evaluator import Evaluator
     from humanx_jax.react import ASSETS, default_planner_path, use_physics
 
     if seeds < 2:
@@ -292,9 +310,12 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     t_start = time.time()
     physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
-    ev = Evaluator.load(evaluator or ASSETS / "evaluator")
     test = load_test_split(n_clips, data_seed, frames, max_clips)
     text = prompt_embeddings(planner, test["texts"])
+    # the evaluator scores the same sentences: from the cache too, when every clip has one
+    cached = prompt_texts(planner, test["texts"]) if all(t.strip() for t in test["texts"]) else None
+    ev = load_evaluator(evaluator or ASSETS / "evaluator", planner.cfg.text.encoder,
+                        planner.cfg.text.max_length, cached)
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
     gt_cd = cross_distance_reference(test["reactor"], test["actor"])
     name = "ours" if meta.get("kind") == "planner" else str(meta.get("kind"))

@@ -371,16 +371,10 @@ class _Inputs:
     @property
     def ev(self):
         if self._ev is None:
-            from eval.evaluator import Evaluator
-            from humanx_jax import checkpoint as ckpt
+            from eval.sweep import load_evaluator
 
-            meta = ckpt.read_meta(self.evaluator_dir)
-            # The evaluator's text side is the same frozen encoder (at TextEncoder's default 64
-            # tokens): give it the cached embeddings instead of loading the encoder again.
-            same = meta.get("config", {}).get("text_model") == self.encoder and \
-                self.max_length == 64
-            self._ev = Evaluator.load(self.evaluator_dir,
-                                      text_encoder=self.texts() if same else None)
+            self._ev = load_evaluator(self.evaluator_dir, self.encoder, self.max_length,
+                                      self.texts())
         return self._ev
 
     @property

@@ -8,7 +8,7 @@ from eval.sweep import markdown_table, run_sweep
 from humanx_jax.cli import main
 
 
-def test_sweep_rows_and_report(tmp_path, capsys):
+def test_sweep_rows_and_report(tmp_path, capsys, monkeypatch):
     res = run_sweep(n_clips=120, frames=80, seeds=2, iv_every=40, max_clips=6, progress=False,
                     physics=False)
     gt, ours = res["rows"]["ground truth"], res["rows"]["ours (kinematic)"]
@@ -20,6 +20,14 @@ def test_sweep_rows_and_report(tmp_path, capsys):
     assert ours["fid"]["mean"] > 0
     table = markdown_table(res)
     assert "ground truth" in table and "Physics: skating_mm" in table
+    # the prompts are in the text cache now: the planner and the evaluator read them from there,
+    # so a machine without the encoder package (the GPU image) runs the sweep
+    from humanx_jax.text import TextEncoder
+
+    def no_encoder(*a, **k):
+        raise AssertionError("the sweep loaded the text encoder although the cache has every prompt")
+
+    monkeypatch.setattr(TextEncoder, "load", no_encoder)
     out = tmp_path / "r.json"
     assert main(["eval", "--n-clips", "120", "--frames", "80", "--seeds", "2", "--iv-every", "40",
                  "--max-clips", "4", "--no-physics", "--json", str(out),
