@@ -34,10 +34,10 @@ hx() { python3 -m humanx_jax.cli "$@"; }
 mode=$1; shift
 case $mode in
   bench)
-    hx bench env --envs 4096 16384 --steps 50 --json "$OUT/bench_env.json" 2>&1 | grep -v warp
-    hx bench train --epochs 3 --json "$OUT/bench_train.json" "$@" 2>&1 | grep -v warp ;;
+    hx bench env --envs 4096 16384 --steps 50 --json "$OUT/bench_env.json" 2>&1 | grep --line-buffered -v warp
+    hx bench train --epochs 3 --json "$OUT/bench_train.json" "$@" 2>&1 | grep --line-buffered -v warp ;;
   bench_env)
-    hx bench env --steps 50 --json "$OUT/bench_env.json" "$@" 2>&1 | grep -v warp ;;
+    hx bench env --steps 50 --json "$OUT/bench_env.json" "$@" 2>&1 | grep --line-buffered -v warp ;;
   train)
     RUN=$1; SECS=$2; shift 2
     RES=(); [ -d "runs/$RUN/checkpoints" ] && RES=(--resume)
