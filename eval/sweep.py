@@ -22,6 +22,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from humanx_jax import skeleton as S
+
 
 def window_fn(model):
     """The model's jit-compiled ``sample_window`` (cached on the model, so every call with the
@@ -30,12 +32,12 @@ def window_fn(model):
     return fn if fn is not None else jax.jit(model.sample_window)
 
 
-def warmup_poses(actors) -> np.ndarray:
+def warmup_poses(actors, distance: float = S.WARMUP_DISTANCE) -> np.ndarray:
     """The waiting reactor pose of each interaction (``planner.online.warmup_pose`` of its first
-    actor frame). actors: (B, T, 22, 3) -> (B, 22, 3)."""
+    actor frame, ``distance`` m in front of it). actors: (B, T, 22, 3) -> (B, 22, 3)."""
     from humanx_jax.planner.online import warmup_pose
 
-    return np.stack([warmup_pose(a[0]) for a in actors]).astype(np.float32)
+    return np.stack([warmup_pose(a[0], distance=distance) for a in actors]).astype(np.float32)
 
 
 def batched_react(planner, params, stats, actors, text, has_text, seed: int, warmup=None):
@@ -43,14 +45,17 @@ def batched_react(planner, params, stats, actors, text, has_text, seed: int, war
 
     planner: any window model with ``h``, ``k`` and ``sample_window`` (the planner or a baseline
     of ``humanx_jax.baselines``); actors: (B, T, 22, 3) world joints; text: (B, E); has_text: (B,);
-    warmup: optional (B, 22, 3) :func:`warmup_poses` of ``actors`` (computed when None).
+    warmup: optional (B, 22, 3) :func:`warmup_poses` of ``actors`` (computed when None, at the
+    model's ``skeleton.warmup_distance``).
     Returns (reactor (B, T, 22, 3), seconds per planner window call).
     """
     h, k = planner.h, planner.k
     B, T = actors.shape[:2]
     fn = window_fn(planner)
     reactor = np.zeros_like(actors)
-    reactor[:, :h] = (warmup_poses(actors) if warmup is None else warmup)[:, None]
+    if warmup is None:
+        warmup = warmup_poses(actors, S.warmup_distance(planner.cfg))
+    reactor[:, :h] = warmup[:, None]
     times = []
     for i, n in enumerate(range(h, T, k)):
         rng = jax.random.fold_in(jax.random.PRNGKey(seed), i)
@@ -121,8 +126,7 @@ def load_model(directory):
 
 def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120, max_clips=None) -> dict:
     """The built-in set's test split cropped to ``frames``: dict(actor (N, T, 22, 3), reactor
-    (N, T, 22, 3) the ground truth, texts (N strings, "" for none), names, warmup (N, 22, 3) the
-    waiting reactor poses of :func:`warmup_poses`)."""
+    (N, T, 22, 3) the ground truth, texts (N strings, "" for none), names)."""
     from humanx_jax.data import synth
 
     clips = [c for c in synth.generate_dataset(n_clips, data_seed)
@@ -134,7 +138,7 @@ def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120, 
     actor = np.stack([c.actor.joints[:frames] for c in clips])
     return {"actor": actor, "reactor": np.stack([c.reactor.joints[:frames] for c in clips]),
             "texts": [c.text[0] if c.text else "" for c in clips],
-            "names": [c.name for c in clips], "warmup": warmup_poses(actor)}
+            "names": [c.name for c in clips]}
 
 
 def cross_distance_reference(gt, actor) -> dict:
@@ -173,8 +177,7 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
 
     actor, gt, texts = test["actor"], test["reactor"], test["texts"]
     if react_fn is None:
-        warm = test.get("warmup")
-        warm = warmup_poses(actor) if warm is None else warm
+        warm = warmup_poses(actor, S.warmup_distance(model.cfg))
 
         def react_fn(s):
             return batched_react(model, params, stats, actor, text, has_text, seed=s, warmup=warm)

@@ -24,6 +24,10 @@ class RepresentationConfig:
     foot_height: tuple[float, float] = (0.12, 0.06)  # ankle, foot joint height for contact (m)
     foot_speed: float = 0.5    # m/s below which a low foot is in contact
     canonical: bool = True     # False: ablation without reactor-centric canonicalisation
+    # m, pelvis to pelvis: how far in front of the actor the reactor waits before the first plan.
+    # None: planner training sets it to the median first-frame distance of its training clips
+    # (written into the checkpoint); checkpoints without it use skeleton.WARMUP_DISTANCE.
+    warmup_distance: float | None = None
 
 
 @dataclasses.dataclass(frozen=True)

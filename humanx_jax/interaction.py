@@ -23,8 +23,8 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    the current target (``plan_bad``).
 2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
    frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
-   reactor stands ``WARMUP_DISTANCE`` in front of the first actor frame, facing it
-   (``planner.online.warmup_pose``, here in JAX) and the tracker holds that pose.
+   reactor stands the planner checkpoint's ``skeleton.warmup_distance`` in front of the first
+   actor frame, facing it (``planner.online.warmup_pose``, here in JAX) and the tracker holds that pose.
 3. **Physics** (``use_physics=True``; :meth:`TrackerPhysics.track`, shared with the live
    ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
    predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
@@ -83,7 +83,6 @@ from envs import tracking as T
 
 NJ = S.NUM_JOINTS
 FPS = 30.0
-WARMUP_DISTANCE = S.WARMUP_DISTANCE   # m, where the waiting reactor stands (skeleton.py)
 FLOOR_SHIFT_MAX = 0.15      # m: a plan's floor correction is clipped to +-this (garbage plans)
 
 
@@ -152,18 +151,18 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
                     actor=z3, pred_actor=z3, present=jnp.ones((k,), bool))
 
 
-def warmup_xy_yaw(actor_frame):
-    """Where the waiting reactor stands: WARMUP_DISTANCE in front of the actor, facing it.
+def warmup_xy_yaw(actor_frame, distance: float = S.WARMUP_DISTANCE):
+    """Where the waiting reactor stands: ``distance`` m in front of the actor, facing it.
     actor_frame: (22, 3) -> (xy (2,), yaw ()). (planner.online.warmup_pose in JAX.)"""
     yaw = S.heading_yaw(actor_frame)
-    xy = actor_frame[0, :2] + WARMUP_DISTANCE * jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+    xy = actor_frame[0, :2] + distance * jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
     return xy, yaw + jnp.pi
 
 
-def warmup_joints(actor_frame, scale: float):
+def warmup_joints(actor_frame, scale: float, distance: float = S.WARMUP_DISTANCE):
     """The planner-side warm-up pose (skeleton.standing_pose facing the actor, as
     planner.online.warmup_pose). actor_frame: (22, 3) -> (22, 3)."""
-    xy, yaw = warmup_xy_yaw(actor_frame)
+    xy, yaw = warmup_xy_yaw(actor_frame, distance)
     root = jnp.concatenate([xy, jnp.full((1,), S.REST_POSITIONS[0, 2] * scale)])
     pos, _ = S.forward_kinematics(_standing_quats(yaw), root, S.rest_offsets(scale))
     return pos
@@ -355,9 +354,10 @@ class InteractionSystem:
         faces it); rng: PRNG key. Pure (jit/vmap)."""
         a0 = jnp.asarray(actor_frame, jnp.float32)
         scale = self.body_scale
-        xy, yaw = warmup_xy_yaw(a0)
+        dist = S.warmup_distance(self.planner.cfg)
+        xy, yaw = warmup_xy_yaw(a0, dist)
         warm_ref = standing_reference(xy, yaw, scale)
-        warm = warmup_joints(a0, scale)
+        warm = warmup_joints(a0, scale, dist)
         h, k = self.h, self.k
         rep = lambda x, n: jnp.broadcast_to(x, (n,) + x.shape)  # noqa: E731
         reactor0 = warm_ref.joints if self.use_physics else warm

@@ -155,12 +155,30 @@ _REST_TORSO = _rest_chain([(0, 3), (3, 6), (6, 9), (9, 12), (12, 15)])
 
 
 # Where the waiting reactor stands before the first plan (the paper's "masked prefix"): this far
-# (m, pelvis to pelvis) in front of the actor, facing it. 1.9 m is the median first-frame pelvis
-# distance of the built-in set's training split (10-90 %: 0.73-2.97 m). The planner carries the
-# relative motion of its first windows over from there: from 1.2 m (the earlier default) it ended
-# 0.3 m closer than the ground truth and walked into the actor in half the test interactions
+# (m, pelvis to pelvis) in front of the actor, facing it. A planner trained now records its
+# training data's median first-frame distance (``representation.warmup_distance``, see
+# :func:`warmup_distance`); this is the fallback for checkpoints that do not: 1.9 m, the median of
+# the built-in set's training split (10-90 %: 0.73-2.97 m). The planner carries the relative
+# motion of its first windows over from there: from 1.2 m (the earlier default) it ended 0.3 m
+# closer than the ground truth and walked into the actor in half the test interactions
 # (interpenetration 3,430 cm^3 against 415 from 1.9 m; benchmarks/NOTES.md, "Session 11").
 WARMUP_DISTANCE = 1.9
+
+
+def warmup_distance(cfg) -> float:
+    """The waiting distance (m) of a model built from ``cfg`` (a config.Config): its
+    ``representation.warmup_distance``, or WARMUP_DISTANCE where that is unset."""
+    d = cfg.representation.warmup_distance
+    return WARMUP_DISTANCE if d is None else float(d)
+
+
+def first_frame_distance(pairs) -> float:
+    """Median pelvis-to-pelvis ground distance (m) at the first frame of ``pairs``: an iterable
+    of (reactor (T, 22, 3), actor (T, 22, 3)) joint arrays (each T >= 1)."""
+    d = [float(np.linalg.norm(np.asarray(r)[0, 0, :2] - np.asarray(a)[0, 0, :2])) for r, a in pairs]
+    if not d:
+        raise ValueError("first_frame_distance: no clips")
+    return float(np.median(d))
 
 
 def standing_pose(root_xy=(0.0, 0.0), yaw: float = 0.0, scale: float = 1.0) -> np.ndarray:

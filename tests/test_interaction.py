@@ -93,6 +93,53 @@ def test_warmup_pose_matches_online_planner():
     np.testing.assert_allclose(np.asarray(xy), a[0, :2] - [S.WARMUP_DISTANCE, 0.0],
                                atol=1e-5)                                    # actor faces -X
     assert abs(float(jnp.cos(yaw)) - 1.0) < 1e-5                                 # reactor faces +X
+    # another distance (a planner trained on other data records its own)
+    xy, _ = I.warmup_xy_yaw(jnp.asarray(a), 1.25)
+    np.testing.assert_allclose(np.asarray(xy), a[0, :2] - [1.25, 0.0], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(I.warmup_joints(jnp.asarray(a), 1.0, 1.25)),
+                               warmup_pose(a, distance=1.25), atol=1e-5)
+
+
+def test_warmup_distance_comes_from_the_planner_checkpoint(tmp_path):
+    import dataclasses
+
+    from eval.sweep import batched_react
+    from humanx_jax.config import from_dict
+    from humanx_jax.planner.online import OnlinePlanner
+    from humanx_jax import checkpoint as ckpt
+    from humanx_jax.react import default_planner_path
+
+    # hand case: median of the first-frame pelvis distances 1, 2 and 4 m (later frames ignored)
+    def pair(d):
+        a = np.zeros((3, 22, 3), np.float32)
+        r = a.copy()
+        r[0, 0, :2], r[1:, 0, :2] = (0.6 * d, 0.8 * d), (9.0, 9.0)
+        return r, a
+
+    assert S.first_frame_distance([pair(1.0), pair(4.0), pair(2.0)]) == pytest.approx(2.0)
+    with pytest.raises(ValueError, match="no clips"):
+        S.first_frame_distance([])
+    # the shipped planner predates the field: it waits at the built-in data's 1.9 m
+    meta = ckpt.read_meta(default_planner_path())
+    assert S.warmup_distance(from_dict(meta["config"])) == S.WARMUP_DISTANCE == 1.9
+
+    planner, params, stats = tiny_planner(history=4, future=8)
+    cfg = planner.cfg
+    cfg = dataclasses.replace(cfg, representation=dataclasses.replace(cfg.representation,
+                                                                      warmup_distance=1.3))
+    planner = type(planner)(cfg)
+    _, actor, _ = standing_pair(14)        # the actor stands at (1.9, 0) facing -X
+    gap = lambda r: float(np.linalg.norm(np.asarray(r)[0, :2] - actor[0, 0, :2]))  # noqa: E731
+    # the kinematic interaction step, the online planner and the sweep all wait 1.3 m away
+    system = I.InteractionSystem(planner, None, replan_every=EVERY, use_physics=False)
+    state = system.init_state(jnp.asarray(actor[0]), jax.random.PRNGKey(0))
+    assert gap(state.reactor_hist[-1]) == pytest.approx(1.3, abs=1e-4)
+    online = OnlinePlanner(planner, params, stats, lambda _: np.zeros(cfg.denoiser.text_dim))
+    assert gap(online.warmup_pose(actor[0])) == pytest.approx(1.3, abs=1e-4)
+    text = np.zeros((1, cfg.denoiser.text_dim), np.float32)
+    reactor, _ = batched_react(planner, params, stats, actor[None], text,
+                               np.zeros(1, np.float32), seed=0)
+    assert gap(reactor[0, 0]) == pytest.approx(1.3, abs=1e-4)
 
 
 def test_jit_once_and_replan_cadence(bits, standing_run):

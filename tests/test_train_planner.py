@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from humanx_jax import checkpoint as ckpt
+from humanx_jax import skeleton as S
 from humanx_jax.config import load_config
 from humanx_jax.motion import Interaction, Motion, save_npz
 from planner_utils import fk_motion
@@ -72,6 +73,10 @@ def test_train_checkpoint_resume_and_errors(tmp_path, data_dir):
 
     planner, params, stats, meta = load_planner(out / "checkpoints")
     assert meta["kind"] == "planner" and stats["mean"].shape == (443,)
+    # The checkpoint records where its reactor waits: the training clips' median first-frame
+    # pelvis distance (every clip here starts with the actor at (1.0, 0.3) from the reactor).
+    assert meta["config"]["representation"]["warmup_distance"] == pytest.approx(1.044, abs=1e-3)
+    assert S.warmup_distance(planner.cfg) == pytest.approx(np.hypot(1.0, 0.3), abs=1e-3)
 
     # A corrupt checkpoint folder gives CheckpointError, not a traceback from deep inside Orbax.
     bad = tmp_path / "bad"
@@ -132,8 +137,11 @@ def test_online_planner_react(tmp_path, data_dir):
     res = online.react(actor, "two people shake hands")
     assert res["reactor"].shape == (130, 22, 3) and np.isfinite(res["reactor"]).all()
     assert res["plan_starts"] == [20, 60, 100]
-    # Warm-up: the reactor stands facing the actor until h frames have arrived.
+    # Warm-up: the reactor stands facing the actor, at the checkpoint's distance (1.044 m, not
+    # the built-in data's 1.9), until h frames have arrived.
     assert np.allclose(res["reactor"][0], res["reactor"][19])
+    gap = np.linalg.norm(res["reactor"][0, 0, :2] - actor[0, 0, :2])
+    assert gap == pytest.approx(np.hypot(1.0, 0.3), abs=1e-3)
     again = OnlinePlanner(planner, params, stats, enc.embed, seed=3).react(actor, "two people shake hands")
     np.testing.assert_array_equal(res["reactor"], again["reactor"])  # deterministic per seed
     other = OnlinePlanner(planner, params, stats, enc.embed, seed=4).react(actor, "two people shake hands")

@@ -124,6 +124,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     finished)."""
     from train.planner import compute_stats, embed_texts, load_clips, make_optimizer, make_sampler
     from train.planner import pack_train_state, plot_curves, restore_train_state
+    from train.planner import with_warmup_distance
 
     model = B.make_model(cfg)
     tc = cfg.planner_train
@@ -143,6 +144,7 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
                                        f"denoiser {old.get('config', {}).get('denoiser')}, not "
                                        f"this config's {cfg.baseline.kind}")
     train_clips, val_clips = load_clips(cfg, data_dir)
+    cfg = with_warmup_distance(cfg, train_clips or val_clips, progress)
     cache = Path(cfg.data.cache_dir) / f"text_{Path(cfg.text.encoder).name}.npz"
     text_index, text_table = embed_texts(train_clips + val_clips, cfg.text.encoder,
                                          cfg.text.max_length, cache)

@@ -46,6 +46,7 @@ from tqdm.auto import tqdm
 
 from humanx_jax import checkpoint as ckpt
 from humanx_jax import representation as rep
+from humanx_jax import skeleton as S
 from humanx_jax.config import Config, load_config, to_dict
 from humanx_jax.data import ik
 from humanx_jax.data import windows as windows_lib
@@ -84,6 +85,22 @@ def load_clips(cfg: Config, data_dir=None):
     train = [c for c in clips if synth.split_of(c) == "train"]
     val = [c for c in clips if synth.split_of(c) == "val"]
     return train, val
+
+
+def with_warmup_distance(cfg: Config, train_clips, progress: bool = True) -> Config:
+    """``cfg`` with ``representation.warmup_distance`` (where the reactor waits before the first
+    plan) set to the training clips' median first-frame pelvis distance, unless the config sets
+    it. The value travels in the checkpoint's config. train_clips: Interactions."""
+    import dataclasses
+
+    if cfg.representation.warmup_distance is not None:
+        return cfg
+    d = round(S.first_frame_distance((c.reactor.joints, c.actor.joints) for c in train_clips), 3)
+    if progress:
+        print(f"warm-up distance {d:.3f} m: median first-frame pelvis distance of "
+              f"{len(train_clips)} training clips", flush=True)
+    return dataclasses.replace(
+        cfg, representation=dataclasses.replace(cfg.representation, warmup_distance=d))
 
 
 def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
@@ -470,6 +487,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
           f"({dev0.device_kind}), global batch {tc.batch} = {tc.batch // n_dev} per device",
           flush=True)
     train_clips, val_clips = load_clips(cfg, data_dir)
+    cfg = with_warmup_distance(cfg, train_clips or val_clips, progress)
     cache = Path(cfg.data.cache_dir) / f"text_{Path(cfg.text.encoder).name}.npz"
     text_index, text_table = embed_texts(train_clips + val_clips, cfg.text.encoder,
                                          cfg.text.max_length, cache)

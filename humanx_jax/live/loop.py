@@ -88,10 +88,10 @@ def standing_at(xy, yaw: float) -> np.ndarray:
     return ((_STAND0 - _STAND0[0]) @ _rot_z(yaw).T + root).astype(np.float32)
 
 
-def warmup_pose(actor: np.ndarray) -> np.ndarray:
-    """The waiting reactor: standing WARMUP_DISTANCE in front of ``actor`` (22, 3), facing it."""
+def warmup_pose(actor: np.ndarray, distance: float = WARMUP_DISTANCE) -> np.ndarray:
+    """The waiting reactor: standing ``distance`` m in front of ``actor`` (22, 3), facing it."""
     yaw = heading_yaw_np(actor)
-    xy = actor[0, :2] + WARMUP_DISTANCE * np.array([np.cos(yaw), np.sin(yaw)])
+    xy = actor[0, :2] + float(distance) * np.array([np.cos(yaw), np.sin(yaw)])
     return standing_at(xy, yaw + np.pi)
 
 
@@ -122,6 +122,7 @@ class LiveLoop:
         self.cfg = config or LoopConfig()
         self.on_frame = on_frame
         self.h, self.k = online.h, online.k
+        self.warmup_distance = online.warmup_distance   # the planner checkpoint's
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -142,7 +143,7 @@ class LiveLoop:
             self.switch_n = 0
             self.next_plan_at = 0
             self.warm: np.ndarray | None = None
-            self.last_reactor = standing_at((WARMUP_DISTANCE, 0.0), np.pi)
+            self.last_reactor = standing_at((self.warmup_distance, 0.0), np.pi)
             self.last_seq = -1
             self.generation = getattr(self, "generation", 0) + 1
             w = self.cfg.stats_window
@@ -181,7 +182,7 @@ class LiveLoop:
     def warm_up(self):
         """Compile the planner (and embed the prompt) before serving: one throw-away plan."""
         a = standing_at((0.0, 0.0), 0.0)
-        r = warmup_pose(a)
+        r = warmup_pose(a, self.warmup_distance)
         self.online.reset()
         self.online.actor, self.online.reactor = [a] * self.h, [r] * self.h
         self.online.plan(self.prompt)
@@ -265,7 +266,7 @@ class LiveLoop:
             else:
                 actor = sample.joints
                 if self.warm is None:
-                    self.warm = warmup_pose(actor)
+                    self.warm = warmup_pose(actor, self.warmup_distance)
                     self.stepper.reset(self.warm)
                 target, plan_i = self._target(n)
                 try:

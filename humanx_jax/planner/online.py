@@ -16,14 +16,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from humanx_jax.planner.model import Planner
-from humanx_jax.skeleton import WARMUP_DISTANCE, heading_yaw, standing_pose
+from humanx_jax.skeleton import WARMUP_DISTANCE, heading_yaw, standing_pose, warmup_distance
 
 
-def warmup_pose(actor_frame, scale: float = 1.0) -> np.ndarray:
-    """Default standing reactor pose facing ``actor_frame`` (22, 3) from WARMUP_DISTANCE."""
+def warmup_pose(actor_frame, scale: float = 1.0, distance: float = WARMUP_DISTANCE) -> np.ndarray:
+    """Default standing reactor pose ``distance`` m in front of ``actor_frame`` (22, 3), facing
+    it. -> (22, 3)."""
     yaw = float(heading_yaw(jnp.asarray(actor_frame)))
     fwd = np.array([np.cos(yaw), np.sin(yaw)])
-    xy = np.asarray(actor_frame)[0, :2] + WARMUP_DISTANCE * fwd
+    xy = np.asarray(actor_frame)[0, :2] + float(distance) * fwd
     return standing_pose(xy, yaw + np.pi, scale)
 
 
@@ -48,9 +49,14 @@ class OnlinePlanner:
         self.reactor: list[np.ndarray] = []   # reactor frames emitted (plan or warm-up pose)
         self.window = 0
 
+    @property
+    def warmup_distance(self) -> float:
+        """Where the reactor waits (m in front of the actor): the checkpoint's value."""
+        return warmup_distance(self.planner.cfg)
+
     def warmup_pose(self, actor_frame) -> np.ndarray:
         """Default standing reactor pose facing ``actor_frame`` (22, 3)."""
-        return warmup_pose(actor_frame, self.reactor_scale)
+        return warmup_pose(actor_frame, self.reactor_scale, self.warmup_distance)
 
     def plan(self, prompt: str | None = None) -> dict:
         """Sample the next k frames from the current history.
