@@ -24,7 +24,8 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
 2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
    frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
    reactor stands the planner checkpoint's ``skeleton.warmup_distance`` in front of the first
-   actor frame, facing it (``planner.online.warmup_pose``, here in JAX) and the tracker holds that pose.
+   actor frame, facing it (``planner.online.warmup_pose``, here in JAX) and the tracker holds
+   that pose.
 3. **Physics** (``use_physics=True``; :meth:`TrackerPhysics.track`, shared with the live
    ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
    predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
