@@ -62,8 +62,11 @@ def test_train_chunks_and_resume(tmp_path):
         print("OK")
     """)
     # JAX's persistent compilation cache: the resumed chunk's graphs equal the first chunk's,
-    # so the second train call loads them instead of compiling again
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
+    # so the second train call loads them instead of compiling again. XLA's backend
+    # optimisation level 0 (as the interaction tests' OPT0): this test checks the chunking, not
+    # speed, and the PPO compile is most of its time (294 -> 233 s in one run on the 2-core CPU).
+    xla = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), XLA_FLAGS=xla,
                JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
