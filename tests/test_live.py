@@ -333,9 +333,15 @@ def test_burst_of_ten_seconds_at_once(server, actor_clip):
     st = r.frames[-1]["stats"]
     assert st["source"]["accepted"] == 300 and st["source"]["superseded"] > 200
     assert st["dropped"] == 0
-    # the loop kept its 30 Hz and this client got every frame
+    # the loop kept its 30 Hz and this client got every frame. Frame numbers count actor frames:
+    # an idle frame sent before the first actor frame arrived (no actor yet) repeats n = 0, which
+    # happens when the loop ticks between the client's connect and its first message.
     assert 30.0 <= st["interval_ms_p50"] <= 37.0
-    assert (np.diff([f["n"] for f in r.frames]) == 1).all()
+    first = next(i for i, f in enumerate(r.frames) if f["actor"] is not None)
+    assert all(f["actor"] is None and f["n"] == 0 for f in r.frames[:first])
+    live = r.frames[first:]
+    assert all(f["actor"] is not None for f in live)
+    assert (np.diff([f["n"] for f in live]) == 1).all()
 
 
 def test_two_second_gap_keeps_emitting(server, actor_clip):
