@@ -100,13 +100,13 @@ def test_warmup_pose_matches_online_planner():
                                warmup_pose(a, distance=1.25), atol=1e-5)
 
 
-def test_warmup_distance_comes_from_the_planner_checkpoint(tmp_path):
+def test_warmup_distance_comes_from_the_planner_checkpoint():
     import dataclasses
 
     from eval.sweep import batched_react
+    from humanx_jax import checkpoint as ckpt
     from humanx_jax.config import from_dict
     from humanx_jax.planner.online import OnlinePlanner
-    from humanx_jax import checkpoint as ckpt
     from humanx_jax.react import default_planner_path
 
     # hand case: median of the first-frame pelvis distances 1, 2 and 4 m (later frames ignored)
