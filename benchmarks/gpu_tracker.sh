@@ -12,8 +12,9 @@
 # Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
 # run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar
-# (its log inside, as RUN/train_NAME.log): at most 8 files come back from $OUT, so each mode
-# leaves one or two there. The carry counts the tracked tree too (~15 MiB): with .whl (34 MiB)
+# (its log inside, as RUN/train_NAME.log) and its Adam state as $OUT/RUN_optimizer.tar (unpack
+# both into runs/ to resume with Adam's moments): at most 8 files come back from $OUT, so each
+# mode leaves one to three there. The carry counts the tracked tree too (~15 MiB): with .whl (34 MiB)
 # and runs/data (9 MiB), carry only the run folders a call needs, not all of runs/tracker_gpu.
 # The wheels (not committed; .whl/ is ignored through .git/info/exclude), for the image's Python 3.12:
 #   pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
@@ -52,7 +53,10 @@ case $mode in
     mkdir -p "runs/$RUN" && cp "/tmp/train_$(basename $RUN).log" "runs/$RUN/"
     # only the newest checkpoint comes back (three would be ~15 MB, near the 16-MiB file limit)
     ls -d "runs/$RUN"/checkpoints/*/ 2>/dev/null | sort -V | head -n -1 | xargs -r rm -rf
-    tar -C runs -cf "$OUT/$(basename $RUN).tar" "$RUN" ;;
+    # Adam's state (~2x the networks) in a tar of its own, so that each stays under 16 MiB
+    tar -C runs -cf "$OUT/$(basename $RUN).tar" --exclude="$RUN/optimizer" "$RUN"
+    [ -d "runs/$RUN/optimizer" ] && tar -C runs -cf "$OUT/$(basename $RUN)_optimizer.tar" "$RUN/optimizer"
+    true ;;
   setup) ;;
   sweep)
     t0=$(date +%s); rm -rf /tmp/sweep_report

@@ -111,7 +111,12 @@ def _run_ppo(**overrides):
 
 
 def test_ppo_reward_rises_on_point_mass():
-    make_policy, params, rewards = _run_ppo()
+    with brax_compat.ppo_optimizer_state() as opt:
+        make_policy, params, rewards = _run_ppo()
+    assert not opt.restored
+    # Adam's counter = the number of updates: 3 epochs x ceil(12000 / (3 * 640)) training steps
+    # x (4 minibatches x 2 updates per batch)
+    assert int(opt.latest()[0]) == 3 * 7 * 8
     steps = [s for s, _ in rewards]
     r = [v for _, v in rewards]
     assert len(rewards) == PPO_KW["num_evals"] and steps[0] == 0 and steps[-1] >= 10_000
@@ -124,6 +129,28 @@ def test_ppo_reward_rises_on_point_mass():
     act, _ = policy(obs, jax.random.PRNGKey(0))
     assert act.shape == (2,)
     assert float(act[0]) < 0 and float(act[1]) < 0, act  # heads towards the target
+
+
+def test_ppo_resume_carries_adams_state():
+    """A resumed run (restore_params + the first run's optimiser state) continues Adam's counter
+    and moments; a state that does not fit the run's optimiser is refused with a warning."""
+    with brax_compat.ppo_optimizer_state() as opt:
+        _, params, _ = _run_ppo(num_timesteps=1000, num_evals=2)     # 1 epoch of 2 x 8 updates
+    first = opt.latest()
+    assert int(first[0]) == 16 and first[1].shape == (32,)
+    with brax_compat.ppo_optimizer_state(first) as opt2:
+        _, params2, rewards = _run_ppo(num_timesteps=1000, num_evals=2, restore_params=params)
+    assert opt2.restored and int(opt2.latest()[0]) == 32
+    assert all(np.isfinite(v) for _, v in rewards)
+    # brax's ppo.train is itself again outside the context
+    from brax.training.agents.ppo import train as ppo
+    assert ppo._strip_weak_type.__module__ == ppo.__name__
+
+    bad = brax_compat.PPOOptimizerState(first[:-1])
+    replicated = jax.device_put_replicated(first, jax.local_devices()[:1])
+    with pytest.warns(UserWarning, match="does not fit"):
+        assert bad._swap_in(replicated) is replicated
+    assert not bad.restored
 
 
 def test_ppo_two_local_devices_subprocess():

@@ -20,7 +20,8 @@ REPO = Path(__file__).resolve().parent.parent
 def test_train_chunks_and_resume(tmp_path):
     """Real Brax PPO on the real MJX tracking env, one process: a time-limited first chunk stops
     after its first epoch with a checkpoint, a second run without --resume is refused, --resume
-    finishes the run (steps continue, metrics append), the checkpoint loads as a tracker.
+    finishes the run (steps continue, metrics append, Adam's state carries over), the checkpoint
+    loads as a tracker.
     (Reward rise is shown by tests/test_brax_compat.py on a point mass; on the tracking env a
     few thousand CPU steps did not raise it -- see benchmarks/NOTES.md, "Tracker".)"""
     code = textwrap.dedent(f"""
@@ -36,6 +37,16 @@ def test_train_chunks_and_resume(tmp_path):
         out = Path({str(tmp_path)!r}) / "run"
         s1 = train_tracker(cfg, out, max_seconds=1.0, progress=False, libraries=libs)
         assert s1["stopped_by_time"] and s1["env_steps"] == 320, s1
+        assert not s1["optimizer_restored"]
+
+        def adam_count():       # Adam's update counter, in the saved optimiser state
+            st, meta, step = ckpt.restore(out / "optimizer")
+            n = [int(x) for x in st["leaves"] if x.ndim == 0 and x.dtype.kind in "iu"]
+            assert meta["kind"] == "ppo_optimizer" and len(n) == 1, (meta, n)
+            return step, n[0]
+
+        step1, n1 = adam_count()
+        assert step1 == 320 and n1 > 0, (step1, n1)
         try:
             train_tracker(cfg, out, progress=False, libraries=libs)
             raise SystemExit("expected FileExistsError")
@@ -43,6 +54,9 @@ def test_train_chunks_and_resume(tmp_path):
             pass
         s2 = train_tracker(cfg, out, resume=True, progress=False, libraries=libs)
         assert s2["finished"] and s2["env_steps"] == 960, s2
+        # Adam continued from the first chunk's state: 3 epochs of updates in all, not 2
+        assert s2["optimizer_restored"] and adam_count() == (960, 3 * n1), (adam_count(), n1)
+        assert [p.name for p in (out / "optimizer").iterdir() if p.name.isdigit()] == ["960"]
         every = [json.loads(x) for x in (out / "metrics.jsonl").read_text().splitlines()]
         rows = [r for r in every if "eval/episode_reward" in r]          # held-out evaluations
         steps = [r["env_steps"] for r in rows]
@@ -214,3 +228,19 @@ def test_truncate_metrics_drops_rows_past_the_checkpoint(tmp_path):
     assert [json.loads(x)["env_steps"] for x in f.read_text().splitlines()] == [0, 320]
     assert truncate_metrics(f, 320) == 0                       # nothing past it any more
     assert truncate_metrics(tmp_path / "absent.jsonl", 0) == 0
+
+
+def test_resume_without_a_matching_optimizer_state_says_so(tmp_path, capsys):
+    """A checkpoint with no optimiser state of its step (a run from before it was saved, or a
+    kill between the two writes) resumes with fresh Adam moments and says so."""
+    from humanx_jax import checkpoint as ckpt
+    from train.tracker import _optimizer_state
+
+    folder = tmp_path / "optimizer"
+    assert _optimizer_state(folder, 320, progress=True) is None
+    assert "no optimiser state for step 320" in capsys.readouterr().out
+    ckpt.save(folder, 640, {"leaves": [np.int32(7), np.ones(3, np.float32)]},
+              {"kind": "ppo_optimizer", "env_steps": 640}, max_to_keep=1)
+    assert _optimizer_state(folder, 320, progress=False) is None           # newer than the ckpt
+    got = _optimizer_state(folder, 640, progress=False)
+    assert int(got[0]) == 7 and np.array_equal(got[1], np.ones(3, np.float32))

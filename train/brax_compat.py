@@ -17,11 +17,19 @@ expects for its mapped inputs, and what brax's ``_unpmap`` reads back
 
 Call :func:`apply` explicitly from training code before calling brax; it is idempotent and
 does nothing when JAX still has the functions. Nothing here patches at import time.
+
+The second gap is in brax itself: ``ppo.train`` builds its Adam state inside (``optimizer.init``)
+and neither accepts one nor returns it, so a resumed run used to restart Adam from zero moments.
+:func:`ppo_optimizer_state` closes it for the duration of one ``ppo.train`` call, through the one
+host-level function brax's training loop passes the whole training state through, every epoch:
+``_strip_weak_type`` (called on the state before and after each pmapped training epoch).
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+import warnings
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 import jax
@@ -109,3 +117,75 @@ def apply() -> list[str]:
             setattr(jax, name, fn)
             installed.append(name)
     return installed
+
+
+class PPOOptimizerState:
+    """Handle yielded by :func:`ppo_optimizer_state`.
+
+    ``restored``: whether the starting state went in; ``latest()``: the newest finished epoch's
+    optimiser state as host arrays (``jax.tree_util.tree_leaves`` order; the first device's copy),
+    or None before the first epoch ends.
+    """
+
+    def __init__(self, start):
+        self.start = None if start is None else [np.asarray(x) for x in start]
+        self.restored = False
+        self._latest = None
+
+    def latest(self) -> list[np.ndarray] | None:
+        # read between epochs only (in progress_fn / policy_params_fn): the next epoch donates
+        # these buffers
+        if self._latest is None:
+            return None
+        return [np.asarray(x.addressable_shards[0].data.squeeze(0))
+                for x in jax.tree_util.tree_leaves(self._latest)]
+
+    def _swap_in(self, opt_state):
+        """The replicated optimiser state with ``start``'s values, or the given one (and a
+        warning) when ``start`` does not fit it (another optimiser or network)."""
+        cur = jax.tree_util.tree_leaves(opt_state)
+        want = [(tuple(x.shape[1:]), np.dtype(x.dtype)) for x in cur]
+        got = [(tuple(x.shape), np.dtype(x.dtype)) for x in self.start]
+        if want != got:
+            first = next((i for i, (w, g) in enumerate(zip(want, got)) if w != g), min(len(want), len(got)))
+            warnings.warn("train/brax_compat.py: the saved PPO optimiser state does not fit this "
+                          f"run's ({len(got)} vs {len(want)} arrays; first difference at array "
+                          f"{first}); Adam starts from zero moments", stacklevel=3)
+            return opt_state
+        new = [jax.device_put(np.broadcast_to(v[None], c.shape), c.sharding)
+               for v, c in zip(self.start, cur)]
+        self.restored = True
+        return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(opt_state), new)
+
+
+@contextlib.contextmanager
+def ppo_optimizer_state(start: Sequence[Any] | None = None) -> Iterator[PPOOptimizerState]:
+    """Inside: ``brax.training.agents.ppo.train`` starts from the optimiser state ``start`` and
+    the yielded :class:`PPOOptimizerState` sees each epoch's state.
+
+    start: None (brax's own fresh Adam state) or the ``latest()`` of an earlier run with the same
+    optimiser and networks -- a list of arrays whose shapes and dtypes match the fresh state's
+    leaves (else a warning, and the fresh state). Works for any number of local devices.
+    """
+    from brax.training.agents.ppo import train as ppo
+
+    handle = PPOOptimizerState(start)
+    orig = ppo._strip_weak_type
+
+    def strip(tree):
+        out = orig(tree)
+        if not (isinstance(out, tuple) and out and isinstance(out[0], ppo.TrainingState)):
+            return out
+        ts = out[0]
+        if len(out) == 2 and handle.start is not None:     # into the first epoch: swap in
+            out = (ts.replace(optimizer_state=handle._swap_in(ts.optimizer_state)),) + out[1:]
+            handle.start = None
+        elif len(out) == 3:                                 # out of an epoch
+            handle._latest = ts.optimizer_state
+        return out
+
+    ppo._strip_weak_type = strip
+    try:
+        yield handle
+    finally:
+        ppo._strip_weak_type = orig

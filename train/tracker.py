@@ -21,12 +21,14 @@ checkpoint until ``tracker.total_steps`` and first drops the ``metrics.jsonl`` r
 that checkpoint (by a chunk killed mid-epoch), so no step appears twice except the resumed
 chunk's step-0 evaluation of the restored policy. Each command compiles once.
 
-Resume restores the policy and value parameters, the observation normaliser and the step count.
-It does **not** restore Adam's moment estimates: Brax's ``ppo.train`` keeps its optimiser state
-inside and accepts only ``restore_params`` = ``(normalizer, policy, value)``. After a resume Adam
-starts from zero moments (its bias correction makes the first updates normal-sized steps of the
-learning rate); with chunks of millions of env steps this is one small kink per chunk in the
-curves (visible in ``metrics.jsonl``), and it is the price of using Brax PPO unmodified.
+Resume restores the policy and value parameters, the observation normaliser, the step count
+and Adam's state (moments and step count): ``optimizer/<env_steps>/`` holds the newest epoch's
+PPO optimiser state (one step kept; Orbax; about twice the size of the networks), written before
+that epoch's tracker checkpoint. Brax's ``ppo.train`` neither takes nor returns it;
+:func:`train.brax_compat.ppo_optimizer_state` carries it in and out. When the newest checkpoint
+has no matching optimiser state (a run from before it was saved, a kill between the two writes,
+or another optimiser/network) the run says so and Adam starts from zero moments -- one small kink
+in the curves, as before.
 """
 
 from __future__ import annotations
@@ -284,7 +286,7 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     out = Path(out_dir or tc.out_dir)
     ck = out / "checkpoints"
     done_steps = 0
-    restore = None
+    restore = opt_start = None
     if ckpt.latest_step(ck) is not None:
         if not resume:
             raise FileExistsError(f"{ck} already holds checkpoints: pass --resume to continue or "
@@ -296,6 +298,7 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
                                        f"{prev.meta['config']['tracker']['policy_hidden']}, config "
                                        f"says {list(tc.policy_hidden)}")
         restore, done_steps = prev.params, int(prev.meta["env_steps"])
+        opt_start = _optimizer_state(out / "optimizer", done_steps, progress)
     elif init_from is not None:
         restore = P.load_tracker(init_from).params
     remaining = int(tc.total_steps) - done_steps
@@ -353,6 +356,11 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
             save_params = state["params"]
             meta = dict(meta_base, env_steps=int(done_steps + step),
                         sps=float(metrics.get("training/sps", 0.0)), chunk_wall_s=now - t_start)
+            leaves = opt.latest()
+            if leaves is not None:      # first: a tracker checkpoint then always has its own
+                ckpt.save(out / "optimizer", done_steps + step, {"leaves": leaves},
+                          dict(kind="ppo_optimizer", env_steps=int(done_steps + step)),
+                          max_to_keep=1)
             P.save_tracker(ck, done_steps + step, save_params, meta, max_to_keep=3)
             bar.update(done_steps + step - bar.n)
         state["last_t"] = now
@@ -368,11 +376,13 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
 
     stopped = False
     try:
-        ppo.train(environment=env, num_timesteps=n_epochs * epoch, num_evals=n_epochs + 1,
-                  eval_env=eval_env, seed=int(tc.seed) + done_steps // max(epoch, 1),
-                  restore_params=restore, progress_fn=on_progress, policy_params_fn=on_params,
-                  training_metrics_steps=max(epoch // 4, per_step),
-                  **ppo_kwargs(tc, ecfg.episode_length))
+        # Adam's state in (on resume) and out (each epoch, read by on_progress as `opt`)
+        with brax_compat.ppo_optimizer_state(opt_start) as opt:
+            ppo.train(environment=env, num_timesteps=n_epochs * epoch, num_evals=n_epochs + 1,
+                      eval_env=eval_env, seed=int(tc.seed) + done_steps // max(epoch, 1),
+                      restore_params=restore, progress_fn=on_progress, policy_params_fn=on_params,
+                      training_metrics_steps=max(epoch // 4, per_step),
+                      **ppo_kwargs(tc, ecfg.episode_length))
     except _StopChunk:
         stopped = True
     finally:
@@ -381,9 +391,22 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     last = ckpt.latest_step(ck)
     summary = dict(state["summary"], out=str(out), checkpoint=str(ck), env_steps=int(last or 0),
                    stopped_by_time=stopped, finished=(last or 0) >= tc.total_steps,
+                   optimizer_restored=opt.restored,
                    wall_s=time.time() - t_start, devices=jax.local_device_count())
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     return summary
+
+
+def _optimizer_state(folder: Path, step: int, progress: bool):
+    """The saved PPO optimiser state (list of arrays) of ``step`` in ``folder``, or None (said
+    when ``progress``) when there is none for that step."""
+    have = ckpt.latest_step(folder)
+    if have != step:
+        if progress:
+            print(f"tracker: no optimiser state for step {step} in {folder} (found {have}); Adam "
+                  "starts from zero moments", flush=True)
+        return None
+    return ckpt.restore(folder, step=step)[0]["leaves"]
 
 
 def cmd_train_tracker(args):
