@@ -277,12 +277,13 @@ def prompt_texts(planner, texts) -> CachedTexts:
     return cached_texts(prompts, c.text.encoder, c.text.max_length, cache)
 
 
-def prompt_embeddings(planner, texts) -> np.ndarray:
+def prompt_embeddings(planner, texts, cached: CachedTexts | None = None) -> np.ndarray:
     """(N, E) embeddings of the test prompts (zeros where a clip has none), via
-    :func:`prompt_texts`. texts: N strings."""
+    :func:`prompt_texts` (or ``cached``, its result when the caller already has it).
+    texts: N strings."""
     if not any(t and t.strip() for t in texts):
         return np.zeros((len(texts), planner.cfg.denoiser.text_dim), np.float32)
-    enc = prompt_texts(planner, texts)
+    enc = cached if cached is not None else prompt_texts(planner, texts)
     return np.stack([enc.embed(t) for t in texts]).astype(np.float32)
 
 
@@ -314,9 +315,11 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
     test = load_test_split(n_clips, data_seed, frames, max_clips)
-    text = prompt_embeddings(planner, test["texts"])
-    # the evaluator scores the same sentences: from the cache too, when every clip has one
-    cached = prompt_texts(planner, test["texts"]) if all(t.strip() for t in test["texts"]) else None
+    # the text cache is read once: for the planner's condition and, when every clip has a
+    # sentence, as the evaluator's text encoder too (it scores the same sentences)
+    enc = prompt_texts(planner, test["texts"]) if any(t.strip() for t in test["texts"]) else None
+    text = prompt_embeddings(planner, test["texts"], enc)
+    cached = enc if all(t.strip() for t in test["texts"]) else None
     ev = load_evaluator(evaluator or ASSETS / "evaluator", planner.cfg.text.encoder,
                         planner.cfg.text.max_length, cached)
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
