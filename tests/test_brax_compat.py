@@ -159,8 +159,16 @@ def test_ppo_two_local_devices_subprocess():
         import jax, numpy as np
         assert jax.local_device_count() == 2, jax.local_devices()
         from tests.test_brax_compat import _run_ppo
-        _, params, rewards = _run_ppo(num_timesteps=2000, num_evals=2, num_eval_envs=8)
+        from train.brax_compat import ppo_optimizer_state
+        kw = dict(num_timesteps=2000, num_evals=2, num_eval_envs=8)
+        with ppo_optimizer_state() as opt:
+            _, params, rewards = _run_ppo(**kw)
         assert all(np.isfinite(v) for _, v in rewards) and rewards[-1][0] >= 1000, rewards
+        # Adam's state out of and back into the 2-device (pmap) layout
+        first = opt.latest()
+        with ppo_optimizer_state(first) as opt2:
+            _run_ppo(restore_params=params, **kw)
+        assert opt2.restored and int(opt2.latest()[0]) == 2 * int(first[0]) > 0
         print("OK", rewards)
     """)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2",
