@@ -142,12 +142,16 @@ class PPOOptimizerState:
 
     def _swap_in(self, opt_state):
         """The replicated optimiser state with ``start``'s values, or the given one (and a
-        warning) when ``start`` does not fit it (another optimiser or network)."""
+        warning) when ``start`` does not fit it (another optimiser or network).
+
+        opt_state: brax's replicated optimiser state, each leaf (n_devices,) + S; ``start``'s
+        matching arrays must have shape S and the same dtype."""
         cur = jax.tree_util.tree_leaves(opt_state)
         want = [(tuple(x.shape[1:]), np.dtype(x.dtype)) for x in cur]
         got = [(tuple(x.shape), np.dtype(x.dtype)) for x in self.start]
         if want != got:
-            first = next((i for i, (w, g) in enumerate(zip(want, got)) if w != g), min(len(want), len(got)))
+            first = next((i for i, (w, g) in enumerate(zip(want, got)) if w != g),
+                         min(len(want), len(got)))
             warnings.warn("train/brax_compat.py: the saved PPO optimiser state does not fit this "
                           f"run's ({len(got)} vs {len(want)} arrays; first difference at array "
                           f"{first}); Adam starts from zero moments", stacklevel=3)
