@@ -132,8 +132,9 @@ def test_ppo_reward_rises_on_point_mass():
 
 
 def test_ppo_resume_carries_adams_state():
-    """A resumed run (restore_params + the first run's optimiser state) continues Adam's counter
-    and moments; a state that does not fit the run's optimiser is refused with a warning."""
+    """A resumed run (restore_params + the first run's optimiser state) continues Adam's update
+    counter, so the saved state went in (the moments travel in the same tree); a state that does
+    not fit the run's optimiser is refused with a warning."""
     with brax_compat.ppo_optimizer_state() as opt:
         _, params, _ = _run_ppo(num_timesteps=1000, num_evals=2)     # 1 epoch of 2 x 8 updates
     first = opt.latest()
