@@ -417,14 +417,35 @@ def collision_course(lib: MotionLib, gap: float = 0.3) -> MotionLib:
 
 
 # --------------------------------------------------------------------------------------------
-def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False):
+def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False,
+           solo_share: float | None = None):
     """A random clip and start frame (uniform over the frames that leave at least
     ``min_remaining`` frames after it, clamped at 0). The clip is uniform over clips, or with
     ``by_frames`` (static) drawn in proportion to its length (the clip of a uniformly drawn
     library frame), so long captures are not drowned by many short clips.
+
+    ``solo_share`` (static; None: off): the probability that the clip is one of the
+    single-person clips (``present`` False: the CMU captures), the clip then being drawn in
+    proportion to its length within its group (two-person or single-person), so a few thousand
+    captured frames are not drowned by a large two-person set. A group without clips is never
+    drawn.
     -> (clip () int32, start () int32)."""
     k1, k2 = jax.random.split(rng)
-    if by_frames:
+    if solo_share is not None:
+        k1, k3 = jax.random.split(k1)
+        solo = ~lib.present[lib.clip_of_frame]                     # (F,) frame of a solo clip
+        rank = jnp.cumsum(solo)                                    # solo frames up to and at i
+        n_solo = rank[-1]
+        n_duo = solo.shape[0] - n_solo
+        p = jnp.where(n_solo == 0, 0.0, jnp.where(n_duo == 0, 1.0, solo_share))
+        pick_solo = jax.random.uniform(k3) < p
+        n = jnp.where(pick_solo, n_solo, n_duo)
+        k = jax.random.randint(k1, (), 0, jnp.maximum(n, 1))       # k-th frame of the group
+        duo_rank = jnp.arange(1, solo.shape[0] + 1) - rank
+        i = jnp.where(pick_solo, jnp.searchsorted(rank, k + 1),
+                      jnp.searchsorted(duo_rank, k + 1))
+        clip = lib.clip_of_frame[jnp.clip(i, 0, solo.shape[0] - 1)]
+    elif by_frames:
         clip = lib.clip_of_frame[jax.random.randint(k1, (), 0, lib.clip_of_frame.shape[0])]
     else:
         clip = jax.random.randint(k1, (), 0, lib.lengths.shape[0])

@@ -143,6 +143,9 @@ class EnvConfig:
     episode_length: int = 300           # control steps (brax's EpisodeWrapper truncates)
     start_min_remaining: int = 60       # random starts leave >= this many frames of the clip
     sample_by_frames: bool = True       # training clips drawn in proportion to their length
+    # P(a training episode's clip is a single-person one: the CMU captures, ~5 % of the default
+    # library's frames), clips by length within each group; None: no groups (sample_by_frames)
+    solo_share: float | None = None
     termination_distance: float = 0.25  # m, any joint (training)
     eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
     eval_threshold: float = 0.5         # m
@@ -475,7 +478,7 @@ class TrackingEnv(brax_base.Env):
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
         clip, start = ML.sample(self.lib, k1, self.cfg.start_min_remaining,
-                                self.cfg.sample_by_frames)
+                                self.cfg.sample_by_frames, self.cfg.solo_share)
         return self.reset_to(k2, clip, start)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:

@@ -102,6 +102,20 @@ def test_motion_lib_layout_and_lookups(lib):
     share = np.bincount(cs, minlength=3) / len(cs)
     want = np.asarray(lengths) / np.sum(lengths)
     assert np.all(np.abs(share - want) < 3 * np.sqrt(want * (1 - want) / len(cs))), (share, want)
+    # solo_share: clip 2 (no actor) drawn 3 times in 4, clips 0 and 1 by length in the rest
+    draw = jax.jit(jax.vmap(lambda k, lb: ML.sample(lb, k, 1, True, 0.75)[0], (0, None)))
+    cs = np.asarray(draw(jax.random.split(jax.random.PRNGKey(3), 4000), lib))
+    share = np.bincount(cs, minlength=3) / len(cs)
+    duo = np.asarray(lengths[:2], float) / np.sum(lengths[:2])
+    want = np.array([0.25 * duo[0], 0.25 * duo[1], 0.75])
+    assert np.all(np.abs(share - want) < 3 * np.sqrt(want * (1 - want) / len(cs))), (share, want)
+    # a group without clips is never drawn: only two-person clips, solo_share 1
+    duo_lib = ML.from_interactions([_standing_pair(), _standing_pair(60)])
+    cs = np.asarray(draw(jax.random.split(jax.random.PRNGKey(4), 200), duo_lib))
+    assert set(cs.tolist()) == {0, 1}, np.bincount(cs)
+    solo_lib = ML.from_motions([_walking_motion(), _walking_motion(50)])
+    cs = np.asarray(draw(jax.random.split(jax.random.PRNGKey(5), 200), solo_lib))
+    assert set(cs.tolist()) == {0, 1}, np.bincount(cs)
     # the reference is the model's FK: the standing clip has its soles (toe joints) on z = 0
     np.testing.assert_allclose(np.asarray(lib.joints[0, [10, 11], 2]), 0.0, atol=1e-5)
     np.testing.assert_allclose(np.asarray(ML.lowest_sole_z(lib.joints[:1], lib.global_quats[:1],
