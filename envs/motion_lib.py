@@ -432,19 +432,14 @@ def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False,
     -> (clip () int32, start () int32)."""
     k1, k2 = jax.random.split(rng)
     if solo_share is not None:
-        k1, k3 = jax.random.split(k1)
-        solo = ~lib.present[lib.clip_of_frame]                     # (F,) frame of a solo clip
-        rank = jnp.cumsum(solo)                                    # solo frames up to and at i
-        n_solo = rank[-1]
-        n_duo = solo.shape[0] - n_solo
-        p = jnp.where(n_solo == 0, 0.0, jnp.where(n_duo == 0, 1.0, solo_share))
-        pick_solo = jax.random.uniform(k3) < p
-        n = jnp.where(pick_solo, n_solo, n_duo)
-        k = jax.random.randint(k1, (), 0, jnp.maximum(n, 1))       # k-th frame of the group
-        duo_rank = jnp.arange(1, solo.shape[0] + 1) - rank
-        i = jnp.where(pick_solo, jnp.searchsorted(rank, k + 1),
-                      jnp.searchsorted(duo_rank, k + 1))
-        clip = lib.clip_of_frame[jnp.clip(i, 0, solo.shape[0] - 1)]
+        solo = ~lib.present                                         # (C,)
+        frames = lib.lengths.astype(jnp.float32)
+        n_solo = jnp.sum(jnp.where(solo, frames, 0.0))
+        n_duo = jnp.sum(frames) - n_solo
+        share = jnp.where(n_solo == 0, 0.0, jnp.where(n_duo == 0, 1.0, solo_share))
+        w = frames * jnp.where(solo, share / jnp.maximum(n_solo, 1.0),
+                               (1.0 - share) / jnp.maximum(n_duo, 1.0))
+        clip = jax.random.categorical(k1, jnp.log(w))
     elif by_frames:
         clip = lib.clip_of_frame[jax.random.randint(k1, (), 0, lib.clip_of_frame.shape[0])]
     else:

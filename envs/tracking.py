@@ -196,6 +196,8 @@ class EnvConfig:
 
     def __post_init__(self):   # a config read back from JSON/YAML holds a list
         object.__setattr__(self, "collide_gap", tuple(float(g) for g in self.collide_gap))
+        if self.solo_share is not None and not 0.0 <= self.solo_share <= 1.0:
+            raise ValueError(f"envs/tracking.py: solo_share {self.solo_share} is not in [0, 1]")
 
 
 @jax.tree_util.register_dataclass

@@ -109,13 +109,15 @@ def test_motion_lib_layout_and_lookups(lib):
     duo = np.asarray(lengths[:2], float) / np.sum(lengths[:2])
     want = np.array([0.25 * duo[0], 0.25 * duo[1], 0.75])
     assert np.all(np.abs(share - want) < 3 * np.sqrt(want * (1 - want) / len(cs))), (share, want)
-    # a group without clips is never drawn: only two-person clips, solo_share 1
+    # a group without clips is never drawn (libraries of two-person clips only, solo clips only)
     duo_lib = ML.from_interactions([_standing_pair(), _standing_pair(60)])
     cs = np.asarray(draw(jax.random.split(jax.random.PRNGKey(4), 200), duo_lib))
     assert set(cs.tolist()) == {0, 1}, np.bincount(cs)
     solo_lib = ML.from_motions([_walking_motion(), _walking_motion(50)])
     cs = np.asarray(draw(jax.random.split(jax.random.PRNGKey(5), 200), solo_lib))
     assert set(cs.tolist()) == {0, 1}, np.bincount(cs)
+    with pytest.raises(ValueError, match="solo_share"):
+        T.EnvConfig(solo_share=1.5)
     # the reference is the model's FK: the standing clip has its soles (toe joints) on z = 0
     np.testing.assert_allclose(np.asarray(lib.joints[0, [10, 11], 2]), 0.0, atol=1e-5)
     np.testing.assert_allclose(np.asarray(ML.lowest_sole_z(lib.joints[:1], lib.global_quats[:1],
