@@ -128,7 +128,7 @@ def standing_motion(num_frames: int, scale: float = 1.0, root_xy=(0.0, 0.0),
                   rotations=np.repeat(q[None], num_frames, 0), scale=scale, name="standing")
 
 
-def _absent_actor(num_frames: int, scale: float) -> np.ndarray:
+def absent_actor(num_frames: int, scale: float = 1.0) -> np.ndarray:
     """Standing actor ABSENT_DISTANCE away along +X, facing -X. -> (T, 22, 3)."""
     return standing_motion(num_frames, scale, (ABSENT_DISTANCE, 0.0), np.pi).joints
 
@@ -359,7 +359,7 @@ def from_motions(motions: Sequence[Motion], scale: float = 1.0) -> MotionLib:
         _check_fps(m, name)
         k = scene_scale(m, scale)
         rot = _rotations_of(m, name)
-        actor = _absent_actor(m.num_frames, scale)
+        actor = absent_actor(m.num_frames, scale)
         per.append(_clip_arrays(name, rot, m.joints[:, 0] * k, actor, actor, scale,
                                 m.rotations is None))
         names.append(name)

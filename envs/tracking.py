@@ -16,7 +16,9 @@ actor is another clip's actor, moved every frame so that its pelvis stands ``inf
 from the reference reactor's pelvis (``config.collide_gap``, drawn per episode), ``info["angle"]``
 off the reference heading (within +-``config.collide_angle``), while the predicted actor stays
 the clip's own -- the safety case: following the reference walks through someone the plan did
-not expect (``envs.motion_lib.collision_course`` is the fixed-gap evaluation version).
+not expect (``envs.motion_lib.collision_course`` is the fixed-gap evaluation version). With
+probability ``config.absent_prob`` (off by default) a two-person episode hides its actor instead:
+the observation and the reward see the absent actor of a single-person clip (``present`` 0).
 ``info["t"]`` is the reference frame the humanoid is on.
 
 ``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
@@ -146,6 +148,11 @@ class EnvConfig:
     # P(a training episode's clip is a single-person one: the CMU captures, ~5 % of the default
     # library's frames), clips by length within each group; None: no groups (sample_by_frames)
     solo_share: float | None = None
+    # P(a two-person training episode hides its actor: the observation and reward then see the
+    # absent actor of a single-person clip, ``present`` 0). An actor far away is an input the
+    # plain tracker rarely met (the CMU captures only), and it tracked the built-in clips far
+    # worse that way (benchmarks/NOTES.md, "Session 15"); 0: never (and in all evaluation).
+    absent_prob: float = 0.0
     termination_distance: float = 0.25  # m, any joint (training)
     eval_mode: bool = False             # terminate on the 0.5 m mean-joint rule instead
     eval_threshold: float = 0.5         # m
@@ -198,6 +205,8 @@ class EnvConfig:
         object.__setattr__(self, "collide_gap", tuple(float(g) for g in self.collide_gap))
         if self.solo_share is not None and not 0.0 <= self.solo_share <= 1.0:
             raise ValueError(f"envs/tracking.py: solo_share {self.solo_share} is not in [0, 1]")
+        if not 0.0 <= self.absent_prob <= 1.0:
+            raise ValueError(f"envs/tracking.py: absent_prob {self.absent_prob} is not in [0, 1]")
 
 
 @jax.tree_util.register_dataclass
@@ -383,6 +392,7 @@ class TrackingEnv(brax_base.Env):
         model.opt.ls_iterations = int(config.ls_iterations)
         self.mj_model = model
         self.mx = mjx.put_model(model)
+        self.absent_actor = jnp.asarray(ML.absent_actor(1, config.scale)[0])   # (22, 3)
 
     # brax interface ---------------------------------------------------------------------
     @property
@@ -431,9 +441,16 @@ class TrackingEnv(brax_base.Env):
     def _actor_obs(self, info, fr: ML.Frame, t, key):
         """(observed real actor = true one + noise, predicted actor, true real actor), each
         (22, 3)."""
-        true = self._real_actor(info, fr, t)
+        true, pred = self._real_actor(info, fr, t), self._pred_actor(info, fr, t)
+        if self.cfg.absent_prob > 0:   # static: without it no episode hides its actor
+            true = jnp.where(info["absent"], self.absent_actor, true)
+            pred = jnp.where(info["absent"], self.absent_actor, pred)
         noise = self.cfg.actor_noise_std * jax.random.normal(key, (NJ, 3))
-        return true + noise, self._pred_actor(info, fr, t), true
+        return true + noise, pred, true
+
+    def _present(self, info, fr: ML.Frame):
+        """() bool: the episode's clip has an actor and the episode does not hide it."""
+        return fr.present & ~info["absent"]
 
     def reset_to(self, rng, clip, start) -> brax_base.State:
         """Reset onto (clip, start) of the library. rng: key; clip, start: () int."""
@@ -453,17 +470,19 @@ class TrackingEnv(brax_base.Env):
         pclip, pt0 = ML.sample(lib, k_clip)
         kc1, kc2, kc3 = jax.random.split(k_col, 3)
         collide = (jax.random.uniform(kc1) < cfg.collide_prob) & fr.present & lib.present[pclip]
+        absent = (jax.random.uniform(jax.random.fold_in(rng, 1)) < cfg.absent_prob) & fr.present
+        collide = collide & ~absent
         lo, hi = (float(g) for g in cfg.collide_gap)
         info = dict(clip=jnp.asarray(clip, jnp.int32), start=jnp.asarray(start, jnp.int32),
                     t=jnp.asarray(start, jnp.int32),
                     mismatch=(jax.random.uniform(k_mis) < cfg.mismatch_prob) & ~collide,
-                    collide=collide, gap=jax.random.uniform(kc2, (), jnp.float32, lo, hi),
+                    collide=collide, absent=absent, gap=jax.random.uniform(kc2, (), jnp.float32, lo, hi),
                     angle=jax.random.uniform(kc3, (), jnp.float32, -cfg.collide_angle,
                                              cfg.collide_angle),
                     pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next,
                     prev_action=jnp.zeros(H.NUM_ACTUATORS))
         real, pred, true = self._actor_obs(info, fr, info["t"], k_noise)
-        obs = self._obs(info, sim, real, pred, fr.present)
+        obs = self._obs(info, sim, real, pred, self._present(info, fr))
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
                        success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
@@ -498,7 +517,8 @@ class TrackingEnv(brax_base.Env):
         k_noise, k_next = jax.random.split(info["rng"])
         info = {**info, "t": t, "rng": k_next}
         real, pred, true = self._actor_obs(info, ref, t, k_noise)   # one noisy capture per frame
-        reward, parts = reward_terms(sim, ref, real, pred, true[0], ref.present, power, cfg)
+        present = self._present(info, ref)
+        reward, parts = reward_terms(sim, ref, real, pred, true[0], present, power, cfg)
         rate = action_rate_penalty(action, info["prev_action"])
         reward = reward - cfg.action_rate_weight * rate
 
@@ -510,7 +530,7 @@ class TrackingEnv(brax_base.Env):
         success = info["success"] * (mean_d <= cfg.eval_threshold) * finite
         info = {**info, "success": success.astype(jnp.float32)}
 
-        obs = self._obs(info, sim, real, pred, ref.present)
+        obs = self._obs(info, sim, real, pred, present)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         if cfg.restart_on_done:   # the wrapper puts the first pipeline_state/obs back: match them
             ends = (done > 0) | (t - info["start"] >= cfg.episode_length)

@@ -43,7 +43,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
 
     base = env_cfg or TR.EnvConfig(**tracker.env_config)
     cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0, restart_on_done=False,
-                              mismatch_prob=1.0 if mismatch else 0.0, collide_prob=0.0)
+                              mismatch_prob=1.0 if mismatch else 0.0, collide_prob=0.0,
+                              absent_prob=0.0)
     env = TR.TrackingEnv(lib, cfg)
     lengths = np.asarray(lib.lengths)
     T = int(lengths.max()) if max_frames is None else int(min(lengths.max(), max_frames))

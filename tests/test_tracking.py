@@ -424,6 +424,42 @@ def test_reset_draws_collide_episodes(lib):
         assert seen == ({True, False} if p > 0 else {False})
 
 
+def test_reset_hides_the_actor_with_absent_prob(lib):
+    """absent_prob 1: every two-person episode reads like a single-person clip (the absent
+    actor 100 m away, shortened to ACTOR_OBS_RANGE, present flag 0, actor-aware weight 0 even
+    with a mismatched prediction); a solo clip is unchanged; absent_prob 0 keeps the actor; the
+    range is checked."""
+    with pytest.raises(ValueError, match="absent_prob"):
+        T.EnvConfig(absent_prob=1.5)
+    far = np.asarray(ML.absent_actor(1)[0])
+    for p in (1.0, 0.0):
+        cfg = T.EnvConfig(actor_noise_std=0.0, reset_kinematics=False, absent_prob=p,
+                          collide_prob=0.5, mismatch_prob=1.0)
+        e = T.TrackingEnv(lib, cfg)
+        for seed in range(3):
+            for clip in (0, 1, 2):                                     # two-person x2, solo
+                s = e.reset_to(jax.random.PRNGKey(seed), jnp.int32(clip), jnp.int32(3))
+                i, fr = s.info, ML.frame(lib, clip, 3)
+                hidden = p > 0 and clip != 2
+                assert bool(i["absent"]) == hidden
+                assert float(s.obs[T.OBS_SLICES["actor_present"]][0]) == float(clip != 2 and not hidden)
+                if hidden:
+                    assert not bool(i["collide"])                      # hidden beats collide
+                    real, pred, true = (np.asarray(a) for a in e._actor_obs(i, fr, i["t"],
+                                                                            jax.random.PRNGKey(1)))
+                    np.testing.assert_array_equal(true, far)
+                    np.testing.assert_array_equal(pred, far)           # the mismatch is gone too
+                    obs = np.asarray(s.obs[T.OBS_SLICES["actor_real"]]).reshape(22, 3)
+                    np.testing.assert_allclose(np.linalg.norm(obs, axis=-1), T.ACTOR_OBS_RANGE,
+                                               rtol=1e-5)
+                    s1 = e.step(s, jnp.zeros(e.action_size))
+                    assert float(s1.metrics["w"]) == 0.0 and float(s1.metrics["r_root"]) == 0.0
+                    assert float(s1.obs[T.OBS_SLICES["actor_present"]][0]) == 0.0
+                elif clip != 2:
+                    _, _, true = e._actor_obs(i, fr, i["t"], jax.random.PRNGKey(1))
+                    assert np.linalg.norm(np.asarray(true)[0, :2] - np.asarray(fr.joints[0, :2])) < 5
+
+
 def test_termination_rules():
     ref = jnp.zeros((22, 3))
     one = ref.at[20, 0].set(0.3)            # one joint 0.3 m off
