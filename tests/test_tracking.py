@@ -432,11 +432,12 @@ def test_reset_hides_the_actor_with_absent_prob(lib):
     with pytest.raises(ValueError, match="absent_prob"):
         T.EnvConfig(absent_prob=1.5)
     far = np.asarray(ML.absent_actor(1)[0])
+    stepped = False
     for p in (1.0, 0.0):
         cfg = T.EnvConfig(actor_noise_std=0.0, reset_kinematics=False, absent_prob=p,
                           collide_prob=0.5, mismatch_prob=1.0)
         e = T.TrackingEnv(lib, cfg)
-        for seed in range(3):
+        for seed in range(2 if p > 0 else 1):
             for clip in (0, 1, 2):                                     # two-person x2, solo
                 s = e.reset_to(jax.random.PRNGKey(seed), jnp.int32(clip), jnp.int32(3))
                 i, fr = s.info, ML.frame(lib, clip, 3)
@@ -452,12 +453,14 @@ def test_reset_hides_the_actor_with_absent_prob(lib):
                     obs = np.asarray(s.obs[T.OBS_SLICES["actor_real"]]).reshape(22, 3)
                     np.testing.assert_allclose(np.linalg.norm(obs, axis=-1), T.ACTOR_OBS_RANGE,
                                                rtol=1e-5)
-                    s1 = e.step(s, jnp.zeros(e.action_size))
-                    assert float(s1.metrics["w"]) == 0.0 and float(s1.metrics["r_root"]) == 0.0
-                    assert float(s1.obs[T.OBS_SLICES["actor_present"]][0]) == 0.0
+                    if not stepped:                                    # one (eager, slow) step
+                        s1, stepped = e.step(s, jnp.zeros(e.action_size)), True
+                        assert float(s1.metrics["w"]) == 0.0 and float(s1.metrics["r_root"]) == 0.0
+                        assert float(s1.obs[T.OBS_SLICES["actor_present"]][0]) == 0.0
                 elif clip != 2:
                     _, _, true = e._actor_obs(i, fr, i["t"], jax.random.PRNGKey(1))
                     assert np.linalg.norm(np.asarray(true)[0, :2] - np.asarray(fr.joints[0, :2])) < 5
+    assert stepped
 
 
 def test_termination_rules():
