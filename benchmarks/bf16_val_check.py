@@ -45,7 +45,8 @@ def main():
         results[dtype] = {k: float(np.mean([r[k] for r in rows])) for k in rows[0]}
     f32, b16 = results["float32"], results["bfloat16"]
     for k in ("loss", "simple", "sample_mpjpe_mm"):
-        print(f"{k:16s} fp32 {f32[k]:.5f}  bf16 {b16[k]:.5f}  ({100 * (b16[k] / f32[k] - 1):+.2f}%)")
+        print(f"{k:16s} fp32 {f32[k]:.5f}  bf16 {b16[k]:.5f}  "
+              f"({100 * (b16[k] / f32[k] - 1):+.2f}%)")
 
 
 if __name__ == "__main__":

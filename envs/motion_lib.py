@@ -244,7 +244,8 @@ def _clip_arrays(name: str, rot: np.ndarray, root: np.ndarray, actor: np.ndarray
     if T < MIN_CLIP_FRAMES:
         raise MotionFormatError(f"envs/motion_lib.py: clip {name!r} has {T} frame(s); "
                                 f"need at least {MIN_CLIP_FRAMES}")
-    for what, a in (("rotations", rot), ("root", root), ("actor", actor), ("predicted actor", pred)):
+    for what, a in (("rotations", rot), ("root", root), ("actor", actor),
+                    ("predicted actor", pred)):
         bad = ~np.isfinite(a.reshape(T, -1)).all(-1)
         if bad.any():
             raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: non-finite {what} at "
@@ -340,7 +341,8 @@ def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
         rot = _rotations_of(it.reactor, name)
         retargeted = it.reactor.rotations is None
         actor = it.actor.joints * k
-        pred = actor if predicted_actors is None else np.asarray(predicted_actors[i], np.float32) * k
+        pred = (actor if predicted_actors is None
+                else np.asarray(predicted_actors[i], np.float32) * k)
         if pred.shape != actor.shape:
             raise MotionFormatError(f"envs/motion_lib.py: clip {name!r}: predicted actor shape "
                                     f"{pred.shape} != actor {actor.shape}")
@@ -403,7 +405,8 @@ def collision_course(lib: MotionLib, gap: float = 0.3) -> MotionLib:
     src = np.asarray(lib.actor, np.float32)
     ref = np.asarray(lib.joints, np.float32)
     q = jnp.asarray(lib.global_quats[:, 0])
-    fwd = np.array(R.quat_rotate(q, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), q.shape[:-1] + (3,))))
+    fwd = np.array(R.quat_rotate(
+        q, jnp.broadcast_to(jnp.array([1.0, 0.0, 0.0]), q.shape[:-1] + (3,))))
     fwd[:, 2] = 0.0
     fwd /= np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
     for c, d in zip(idx, np.roll(idx, -1)):

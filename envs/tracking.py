@@ -75,7 +75,8 @@ position error (m^2), ``rot`` the mean squared geodesic angle of the global rota
     r_root = -present * max(0, 0.4 - d) / 0.4, d = ground-plane distance of the reactor's and
         the real actor's pelvis: our reading of the paper's max(|p_real_root - p_root|, 0.4) as
         "no reward (zero) beyond 0.4 m", a penalty growing linearly to -1 at contact.
-    reward = (1 - w) r_phc + w (r_default + r_root) - action_rate_weight * mean_i (a_t,i - a_t-1,i)^2
+    reward = (1 - w) r_phc + w (r_default + r_root)
+             - action_rate_weight * mean_i (a_t,i - a_t-1,i)^2
         (the last term: clipped actions, 0 by default, not in PHC or the paper -- a smoothness
         term on frame-to-frame action changes; :func:`action_rate_penalty`).
 
@@ -305,7 +306,8 @@ def actor_weight(pred, real, present, w_distance: float = 0.0):
     term, off when w_distance is 0). pred, real: (22, 3); present: () -> ()."""
     a = pred[1:] - pred[0]
     b = real[1:] - real[0]
-    cos = jnp.sum(a * b, -1) / jnp.maximum(jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1), 1e-9)
+    cos = jnp.sum(a * b, -1) / jnp.maximum(
+        jnp.linalg.norm(a, axis=-1) * jnp.linalg.norm(b, axis=-1), 1e-9)
     w = 0.5 * (1.0 - jnp.mean(cos))
     if w_distance > 0:
         d = jnp.linalg.norm((pred[0] - real[0])[:2])
@@ -342,7 +344,8 @@ def reward_terms(sim: Kinematics, ref: ML.Frame, real_obs, pred_obs, actor_root,
     w = (actor_weight(pred_obs, real_obs, present, cfg.w_distance) if cfg.actor_aware
          else jnp.zeros(()))
     dflt = default_pose(sim.joints[0], sim.quats[0], cfg.scale)
-    r_def = cfg.default_weight * jnp.exp(-cfg.k_default * jnp.mean(jnp.sum((dflt - sim.joints) ** 2, -1)))
+    r_def = cfg.default_weight * jnp.exp(
+        -cfg.k_default * jnp.mean(jnp.sum((dflt - sim.joints) ** 2, -1)))
     r_root = root_penalty(sim.joints[0], actor_root, present, cfg.root_radius)
     r = (1.0 - w) * r_phc + w * (r_def + r_root)
     return r, dict(r_phc=r_phc, w=w, r_default=r_def, r_root=r_root, **err)
@@ -485,7 +488,8 @@ class TrackingEnv(brax_base.Env):
         real, pred, true = self._actor_obs(info, fr, info["t"], k_noise)
         obs = self._obs(info, sim, real, pred, self._present(info, fr))
         zero = jnp.zeros(())
-        metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints, axis=-1)),
+        metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints,
+                                                                           axis=-1)),
                        success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
                        actor_contacts=actor_contacts(sim.joints, true, cfg.contact_distance),
                        r_phc=zero, w=zero, r_root=zero, action_rate=zero)

@@ -75,7 +75,8 @@ class EvaluatorConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(d) - names)
         if unknown:
-            raise ValueError(f"eval.evaluator: unknown config keys {unknown} (known: {sorted(names)})")
+            raise ValueError(f"eval.evaluator: unknown config keys {unknown} "
+                             f"(known: {sorted(names)})")
         return cls(**d)
 
 
@@ -126,11 +127,13 @@ class MotionEncoder(nn.Module):
         h = nn.Dense(self.hidden, name="inp")(x)
         for i in range(self.layers):
             y = nn.gelu(nn.LayerNorm(name=f"norm{i}")(h))
-            y = nn.Conv(self.hidden, (self.kernel,), strides=(2,), padding="SAME", name=f"conv{i}")(y)
+            y = nn.Conv(self.hidden, (self.kernel,), strides=(2,), padding="SAME",
+                        name=f"conv{i}")(y)
             h = nn.avg_pool(h, (2,), strides=(2,), padding="SAME") + y
         h = nn.LayerNorm(name="norm_out")(h)
         pooled = jnp.concatenate([jnp.mean(h, axis=-2), jnp.max(h, axis=-2)], axis=-1)
-        e = nn.Dense(self.embed_dim, name="out")(nn.gelu(nn.Dense(self.hidden, name="head")(pooled)))
+        e = nn.Dense(self.embed_dim, name="out")(
+            nn.gelu(nn.Dense(self.hidden, name="head")(pooled)))
         return _unit(e)
 
 
@@ -319,8 +322,8 @@ class Evaluator:
         r = np.asarray(reactor, np.float32)
         a = np.asarray(actor, np.float32)
         if r.ndim != 4 or r.shape[2:] != (NUM_JOINTS, 3) or r.shape != a.shape:
-            raise ValueError(f"Evaluator.motion_embed: reactor and actor must both be (N, T, 22, 3), "
-                             f"got {r.shape} and {a.shape}")
+            raise ValueError(f"Evaluator.motion_embed: reactor and actor must both be "
+                             f"(N, T, 22, 3), got {r.shape} and {a.shape}")
         if r.shape[1] < 2:
             raise ValueError(f"Evaluator.motion_embed: need T >= 2 frames, got {r.shape[1]}")
         bad = ~np.all(np.isfinite(r), axis=(1, 2, 3)) | ~np.all(np.isfinite(a), axis=(1, 2, 3))

@@ -162,7 +162,8 @@ def r_precision(motion_feat, text_feat, batch: int = 32, top=(1, 2, 3), query: s
     if sa != sb:
         raise ValueError(f"eval.metrics.r_precision: shapes differ ({sa} vs {sb})")
     if query not in ("text", "motion"):
-        raise ValueError(f"eval.metrics.r_precision: query must be 'text' or 'motion', got {query!r}")
+        raise ValueError(f"eval.metrics.r_precision: query must be 'text' or 'motion', "
+                         f"got {query!r}")
     n, d = sa
     nb = n // batch
     if nb < 1:

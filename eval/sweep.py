@@ -124,7 +124,8 @@ def load_model(directory):
     raise ckpt.CheckpointError(f"{directory}: not a planner or baseline checkpoint (kind={kind})")
 
 
-def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120, max_clips=None) -> dict:
+def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120,
+                    max_clips=None) -> dict:
     """The built-in set's test split cropped to ``frames``: dict(actor (N, T, 22, 3), reactor
     (N, T, 22, 3) the ground truth, texts (N strings, "" for none), names)."""
     from humanx_jax.data import synth
@@ -169,9 +170,10 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
     test: :func:`load_test_split`'s dict; text: (N, E) embeddings; has_text: (N,) 1/0 (all 0: the
     unconstrained setting); ev: the Evaluator; gt_cd: :func:`cross_distance_reference`.
     react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window[, extra metrics
-    dict])`` replacing the kinematic ``batched_react`` (physics rows). ``keep``: how many interactions of seed 0 to
-    return (for videos). Returns dict(metrics {key: {"mean", "ci95"}} including the window
-    latency at batch 1 and at batch N (ms), per_seed list, samples (keep, T, 22, 3)).
+    dict])`` replacing the kinematic ``batched_react`` (physics rows). ``keep``: how many
+    interactions of seed 0 to return (for videos). Returns dict(metrics {key: {"mean", "ci95"}}
+    including the window latency at batch 1 and at batch N (ms), per_seed list, samples (keep,
+    T, 22, 3)).
     """
     from tqdm.auto import tqdm
 

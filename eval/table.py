@@ -653,7 +653,8 @@ def plot_metrics(result: dict, png_path) -> Path:
     cols = [c for c in COLUMNS if any(c[1] in result["rows"][n] for n in names)]
     ncol = 4
     nrow = max(1, -(-len(cols) // ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 0.35 * len(names) * nrow + 2.2 * nrow),
+    fig, axes = plt.subplots(nrow, ncol,
+                             figsize=(4.2 * ncol, 0.35 * len(names) * nrow + 2.2 * nrow),
                              squeeze=False)
     y = np.arange(len(names))
     for ax, (group, key, label, d) in zip(axes.ravel(), cols):

@@ -75,7 +75,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
                 cat(jnp.ones(C, bool), valid), ~alive)
 
     runner = runner or jax.jit(run)
-    sim, ref, actor, valid, failed = jax.device_get(runner(tracker.params, jax.random.PRNGKey(seed)))
+    sim, ref, actor, valid, failed = jax.device_get(
+        runner(tracker.params, jax.random.PRNGKey(seed)))
     out = dict(sim=np.asarray(sim), ref=np.asarray(ref), actor=np.asarray(actor),
                 valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
                 present=np.asarray(lib.present), names=list(lib.names))
@@ -91,7 +92,8 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
         n = int(valid[c].sum())
         if n < 3:
             per.append(dict(name=roll["names"][c] if roll["names"] else str(c), frames=n,
-                            success=False, mpjpe_g=np.nan, mpjpe_l=np.nan, accel=np.nan, vel=np.nan))
+                            success=False, mpjpe_g=np.nan, mpjpe_l=np.nan, accel=np.nan,
+                            vel=np.nan))
             continue
         p, t = jnp.asarray(sim[c, :n]), jnp.asarray(ref[c, :n])
         per.append(dict(name=roll["names"][c] if roll["names"] else str(c), frames=n,
@@ -99,7 +101,8 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
                         mpjpe_g=float(M.mpjpe(p, t)), mpjpe_l=float(M.mpjpe_local(p, t)),
                         accel=float(M.accel_error(p, t)), vel=float(M.velocity_error(p, t))))
     ok = [r for r in per if r["success"]]
-    mean = lambda rows, k: float(np.nanmean([r[k] for r in rows])) if rows else float("nan")  # noqa: E731
+    def mean(rows, k):
+        return float(np.nanmean([r[k] for r in rows])) if rows else float("nan")
     out = dict(clips=C, success_rate=len(ok) / max(C, 1),
                mpjpe_g=mean(ok, "mpjpe_g"), mpjpe_l=mean(ok, "mpjpe_l"),
                accel=mean(ok, "accel"), vel=mean(ok, "vel"),
@@ -129,7 +132,10 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
     - ``synthetic_test_collide``: the test split with another clip's actor standing 0.3 m in
       front of the reference reactor all along (:func:`envs.motion_lib.collision_course`), the
       predicted actor unchanged: following the reference walks through the real actor, so this
-      is the set for the interpenetration bar (actor-aware against plain).
+      is the set for the interpenetration bar (actor-aware against plain);
+    - ``synthetic_test_absent``: the test split's reactors alone, the actor absent as on a CMU
+      clip (:func:`envs.motion_lib.from_motions`): tracking without a partner, apart from the
+      CMU motion itself.
     """
     from envs import motion_lib as ML
     from humanx_jax.data import synth
@@ -148,6 +154,7 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
         out["synthetic_test_mismatch"] = (lib, {"mismatch": True})
         if int(np.sum(np.asarray(lib.present))) >= 2:
             out["synthetic_test_collide"] = (ML.collision_course(lib), {})
+        out["synthetic_test_absent"] = (ML.from_motions([c.reactor for c in test], scale), {})
     return out
 
 
@@ -200,7 +207,8 @@ def main(argv=None) -> int:
     from humanx_jax.config import load_config
     from humanx_jax.policy import load_tracker
 
-    ap = argparse.ArgumentParser(prog="python -m eval.tracking", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m eval.tracking",
+                                 description=__doc__.splitlines()[0])
     ap.add_argument("trackers", nargs="+", help="tracker checkpoint folders (NAME=PATH or PATH)")
     ap.add_argument("--config", default="default")
     ap.add_argument("--set", action="append", default=[])

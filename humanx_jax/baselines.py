@@ -159,7 +159,8 @@ class _ReactorModel:
         return jax.jit(lambda key: init_denoiser(self.module, key, self.cfg.denoiser.text_dim))(rng)
 
     def featurise(self, reactor, actor, reactor_rot=None):
-        """As :meth:`Planner.featurise`: reactor, actor (B, T, 22, 3) -> (z (B, T, 443), transform)."""
+        """As :meth:`Planner.featurise`: reactor, actor (B, T, 22, 3) -> (z (B, T, 443),
+        transform)."""
         return rep.canonicalise(reactor, actor, reactor_rot, self.cfg.representation)
 
     @staticmethod

@@ -80,7 +80,8 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
                     t = m.get("actor_t")
                     if t in sent:
                         client_latency.append(1000 * (now - sent.pop(t)))
-                if s.get("plan_ms_last") is not None and (not plan_ms or s["plans"] != plan_ms[-1][0]):
+                if (s.get("plan_ms_last") is not None
+                        and (not plan_ms or s["plans"] != plan_ms[-1][0])):
                     plan_ms.append((s["plans"], s["plan_ms_last"]))
         except Exception as e:  # connection closed at the end
             if not stop.is_set():
@@ -137,7 +138,8 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
 
 
 def bench_serve(args):
-    """CLI entry: ``humanx bench serve [--seconds S] [--actor FILE] [--fps F] [--text T] [--json]``."""
+    """CLI entry:
+    ``humanx bench serve [--seconds S] [--actor FILE] [--fps F] [--text T] [--json]``."""
     from humanx_jax.live.server import make_source
 
     src = make_source(args.actor or "synthetic:handshake:7", getattr(args, "fps", None))
@@ -151,19 +153,25 @@ def bench_serve(args):
         return 0
     ok = (res["rate_hz"] > 29.5 and res["frame_ms_p99"] < 33 and res["latency_ms_p50"] < 50
           and res["loop_dropped"] == 0)
-    print(f"sustained rate        {res['rate_hz']:.2f} Hz ({res['frames']} frames in {res['seconds']} s)")
-    print(f"frame time            p50 {res['frame_ms_p50']:.2f} ms, p99 {res['frame_ms_p99']:.2f} ms, "
+    print(f"sustained rate        {res['rate_hz']:.2f} Hz ({res['frames']} frames in "
+          f"{res['seconds']} s)")
+    print(f"frame time            p50 {res['frame_ms_p50']:.2f} ms, "
+          f"p99 {res['frame_ms_p99']:.2f} ms, "
           f"max {res['frame_ms_max']:.1f} ms")
-    print(f"end-to-end latency    p50 {res['latency_ms_p50']:.1f} ms, p99 {res['latency_ms_p99']:.1f} ms "
+    print(f"end-to-end latency    p50 {res['latency_ms_p50']:.1f} ms, "
+          f"p99 {res['latency_ms_p99']:.1f} ms "
           f"(actor frame arrival -> reactor frame emitted)")
     print(f"client round trip     p50 {res['client_latency_ms_p50']:.1f} ms, "
           f"p99 {res['client_latency_ms_p99']:.1f} ms (send -> frame received)")
     print(f"planner               {res['plans']} plans, p50 {res['plan_ms_p50']:.0f} ms, p99 "
-          f"{res['plan_ms_p99']:.0f} ms; plan latency p50 {res['plan_latency_ms_p50'] or float('nan'):.0f} ms")
-    print(f"dropped / late        loop dropped {res['loop_dropped']}, late {res['loop_late']}, client "
-          f"gaps {res['client_frame_gaps']}, plan exhausted {res['plan_exhausted']}, errors {res['errors']}")
-    print(f"memory (RSS)          start {res['rss_mb_start']:.0f} MiB, end {res['rss_mb_end']:.0f} MiB, "
-          f"max {res['rss_mb_max']:.0f} MiB (second-half range {res['rss_mb_second_half_range']:.1f} MiB)")
+          f"{res['plan_ms_p99']:.0f} ms; plan latency p50 "
+          f"{res['plan_latency_ms_p50'] or float('nan'):.0f} ms")
+    print(f"dropped / late        loop dropped {res['loop_dropped']}, late {res['loop_late']}, "
+          f"client gaps {res['client_frame_gaps']}, plan exhausted {res['plan_exhausted']}, "
+          f"errors {res['errors']}")
+    print(f"memory (RSS)          start {res['rss_mb_start']:.0f} MiB, "
+          f"end {res['rss_mb_end']:.0f} MiB, max {res['rss_mb_max']:.0f} MiB "
+          f"(second-half range {res['rss_mb_second_half_range']:.1f} MiB)")
     print("targets (30 Hz, p99 < 33 ms, median latency < 50 ms, no drops): "
           + ("met" if ok else "NOT met"))
     return 0

@@ -55,7 +55,8 @@ def read_meta(directory, step: int | None = None) -> dict:
         if step is None:
             raise CheckpointError(f"{directory}: no complete checkpoint in this folder")
         try:
-            return dict(mgr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
+            return dict(mgr.restore(
+                step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(f"{directory} step {step}: unreadable metadata ({e})") from e
 
@@ -74,7 +75,8 @@ def restore(directory, target=None, step: int | None = None):
         else:
             args = ocp.args.StandardRestore()
         try:
-            out = mgr.restore(step, args=ocp.args.Composite(state=args, meta=ocp.args.JsonRestore()))
+            out = mgr.restore(step, args=ocp.args.Composite(state=args,
+                                                            meta=ocp.args.JsonRestore()))
         except Exception as e:  # noqa: BLE001
             raise CheckpointError(f"{directory} step {step}: cannot restore ({e})") from e
     return out["state"], dict(out["meta"]), step
@@ -85,7 +87,8 @@ def _stored_tree(directory, step):
     # the handler, not ``StandardCheckpointer``: the checkpointer looks for a step-level
     # ``_CHECKPOINT_METADATA`` inside the item folder and warns on every load when it is not there
     try:
-        meta = ocp.StandardCheckpointHandler().metadata(Path(directory).resolve() / str(step) / "state")
+        meta = ocp.StandardCheckpointHandler().metadata(
+            Path(directory).resolve() / str(step) / "state")
     except Exception as e:  # noqa: BLE001
         raise CheckpointError(f"{directory} step {step}: corrupt checkpoint ({e})") from e
     return getattr(meta, "tree", meta)

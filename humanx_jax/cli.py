@@ -39,16 +39,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n", type=int, default=600, help="number of clips")
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_synth"))
-    p = dsub.add_parser("convert", help="convert a motion file (BVH, InterHuman, Inter-X, npz) to npz")
+    p = dsub.add_parser("convert",
+                        help="convert a motion file (BVH, InterHuman, Inter-X, npz) to npz")
     p.add_argument("src")
     p.add_argument("--out", required=True)
     p.add_argument("--format", default=None,
-                   help="bvh | interhuman | interx-h5 | interx-skeleton | interx-smplx | npz (default: guess)")
-    p.add_argument("--fps", type=float, default=None, help="source frame rate (overrides the header)")
+                   help="bvh | interhuman | interx-h5 | interx-skeleton | interx-smplx | npz "
+                        "(default: guess)")
+    p.add_argument("--fps", type=float, default=None,
+                   help="source frame rate (overrides the header)")
     p.add_argument("--smplx-model", default=None, help="SMPL-X model folder (raw Inter-X only)")
     p.add_argument("--clip", default=None, help="clip id inside a dataset root or an Inter-X h5")
     p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_convert"))
-    p = dsub.add_parser("check", help="report frames, fps, height, floor, skating, round-trip error")
+    p = dsub.add_parser("check",
+                        help="report frames, fps, height, floor, skating, round-trip error")
     p.add_argument("path", help="a motion file or a folder of them")
     p.add_argument("--format", default=None)
     p.add_argument("--fps", type=float, default=None)
@@ -116,7 +120,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop (with a checkpoint) after this wall time; for chunked runs")
     p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
     p.set_defaults(func=_lazy("train.planner:cmd_train_planner"))
-    p = tsub.add_parser("evaluator", help="contrastive text-motion evaluator (for FID, R-precision)")
+    p = tsub.add_parser("evaluator",
+                        help="contrastive text-motion evaluator (for FID, R-precision)")
     p.add_argument("--out", default="runs/evaluator", help="output folder (Orbax checkpoint)")
     p.add_argument("--steps", type=int, default=3000)
     p.add_argument("--seed", type=int, default=0)
@@ -218,7 +223,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
     # humanx demo
-    p = sub.add_parser("demo", help="the main job on built-in data: plan a reactor, write npz + video")
+    p = sub.add_parser("demo",
+                       help="the main job on built-in data: plan a reactor, write npz + video")
     p.add_argument("--out", default="out/demo", help="output folder")
     p.add_argument("--kind", default="handshake", help="built-in interaction kind for the actor")
     p.add_argument("--seed", type=int, default=7)

@@ -220,7 +220,8 @@ def _read_preset(name_or_path: str, seen=()) -> dict:
 
 
 def load_config(name_or_path: str = "default", overrides: list[str] | None = None) -> Config:
-    """Config from a preset name (``configs/NAME.yaml``) or a YAML path, plus ``a.b=value`` overrides."""
+    """Config from a preset name (``configs/NAME.yaml``) or a YAML path, plus ``a.b=value``
+    overrides."""
     raw = _read_preset(name_or_path)
     for item in overrides or []:
         if "=" not in item:

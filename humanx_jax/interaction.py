@@ -17,10 +17,10 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    tracking reference (:func:`reference_from_plan`): forward kinematics with the humanoid's own
    bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest corner of
    the model's foot boxes put on the floor as ``envs.motion_lib`` does for clips, velocities
-   by forward finite differences inside the plan -- so the reference is what the tracker was trained on. Plan i samples its
-   noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s window i, so the kinematic mode
-   with ``replan_every = k`` is Algorithm 1 exactly); a non-finite plan is replaced by holding
-   the current target (``plan_bad``).
+   by forward finite differences inside the plan -- so the reference is what the tracker was
+   trained on. Plan i samples its noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s
+   window i, so the kinematic mode with ``replan_every = k`` is Algorithm 1 exactly); a
+   non-finite plan is replaced by holding the current target (``plan_bad``).
 2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
    frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
    reactor stands the planner checkpoint's ``skeleton.warmup_distance`` in front of the first

@@ -167,5 +167,6 @@ def load_npz(path) -> Motion | Interaction:
         return Interaction(person("actor_"), person("reactor_"), text=text, name=name)
     if "joints" not in keys:
         raise MotionFormatError(
-            f"{path}: missing key 'joints' (or 'actor_joints'/'reactor_joints'); has {sorted(keys)}")
+            f"{path}: missing key 'joints' (or 'actor_joints'/'reactor_joints'); "
+            f"has {sorted(keys)}")
     return person("")

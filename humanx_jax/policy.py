@@ -110,7 +110,8 @@ def save_tracker(directory, step: int, params, meta: dict, max_to_keep: int | No
     """Write params ``(normalizer, policy, value)`` and ``meta`` (kind is set to "tracker")."""
     normalizer, policy, value = params
     state = {"normalizer": normalizer_to_dict(normalizer), "policy": policy, "value": value}
-    return ckpt.save(directory, int(step), state, dict(meta, kind="tracker"), max_to_keep=max_to_keep)
+    return ckpt.save(directory, int(step), state, dict(meta, kind="tracker"),
+                     max_to_keep=max_to_keep)
 
 
 def load_tracker(directory, step: int | None = None) -> Tracker:
@@ -118,7 +119,8 @@ def load_tracker(directory, step: int | None = None) -> Tracker:
     directory = Path(directory)
     meta = ckpt.read_meta(directory, step)
     if meta.get("kind") != "tracker":
-        raise ckpt.CheckpointError(f"{directory}: not a tracker checkpoint (kind={meta.get('kind')})")
+        raise ckpt.CheckpointError(
+            f"{directory}: not a tracker checkpoint (kind={meta.get('kind')})")
     nets = make_networks(int(meta["obs_size"]), int(meta["action_size"]), meta["policy_hidden"],
                          meta["value_hidden"], bool(meta.get("normalize", True)),
                          meta.get("distribution", "tanh_normal"),

@@ -187,7 +187,8 @@ def load_online_planner(checkpoint=None, seed: int = 0):
     planner, params, stats, meta = load_planner(path)
     enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
     if enc.dim != planner.cfg.denoiser.text_dim:
-        raise ValueError(f"text encoder dim {enc.dim} != the planner's {planner.cfg.denoiser.text_dim}")
+        raise ValueError(f"text encoder dim {enc.dim} != the planner's "
+                         f"{planner.cfg.denoiser.text_dim}")
     return OnlinePlanner(planner, params, stats, enc.embed, seed=seed), meta
 
 

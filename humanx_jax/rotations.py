@@ -168,7 +168,8 @@ def _axis_matrix(axis: str, angle):
 def euler_to_matrix(angles, order: str):
     """Intrinsic Euler angles in radians. angles: (..., 3) in ``order`` (e.g. "ZYX") -> (..., 3, 3).
 
-    ``R = R_{order[0]}(a0) @ R_{order[1]}(a1) @ R_{order[2]}(a2)``, which is how BVH channels compose.
+    ``R = R_{order[0]}(a0) @ R_{order[1]}(a1) @ R_{order[2]}(a2)``, which is how BVH channels
+    compose.
     """
     order = order.upper()
     if len(order) != 3 or set(order) - set("XYZ"):

@@ -19,7 +19,8 @@ JOINT_NAMES: tuple[str, ...] = (
 )
 NUM_JOINTS = 22
 JOINT_INDEX = {n: i for i, n in enumerate(JOINT_NAMES)}
-PARENTS: tuple[int, ...] = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19)
+PARENTS: tuple[int, ...] = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17,
+                            18, 19)
 
 # Foot joints used for contact labels, in the order of the 4 contact features:
 # L_ankle, L_foot, R_ankle, R_foot.
@@ -29,7 +30,8 @@ RIGHT_FOOT: tuple[int, ...] = (8, 11)
 # Joints of the 6x6 interaction (contact) field: pelvis, head, L/R ankle, L/R wrist.
 CONTACT_JOINTS: tuple[int, ...] = (0, 15, 7, 8, 20, 21)
 # Joints whose left/right swap mirrors the body (used for handedness and mirroring).
-MIRROR: tuple[int, ...] = (0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18, 21, 20)
+MIRROR: tuple[int, ...] = (0, 2, 1, 3, 5, 4, 6, 8, 7, 9, 11, 10, 12, 14, 13, 15, 17, 16, 19, 18,
+                           21, 20)
 
 # Neutral rest pose (T-pose), world positions in metres at scale 1: Z up, facing +X, left is +Y,
 # the sole on z = 0. Values follow the SMPL neutral template's joint locations, symmetrised;

@@ -13,7 +13,8 @@ def fk_motion(frames: int, seed: int, offset=(0.0, 0.0), speed=0.5, yaw0=0.0) ->
     """(frames, 22, 3) smooth motion: sinusoidal joint rotations, a walking-speed root path."""
     rng = np.random.default_rng(seed)
     t = np.arange(frames) / 30.0
-    aa = 0.3 * np.sin(t[:, None, None] * rng.uniform(0.5, 2, (1, 22, 3)) + rng.uniform(0, 6, (1, 22, 3)))
+    aa = 0.3 * np.sin(t[:, None, None] * rng.uniform(0.5, 2, (1, 22, 3))
+                      + rng.uniform(0, 6, (1, 22, 3)))
     aa[:, 0] = 0.0
     aa[:, 0, 2] = yaw0 + 0.2 * t
     q = R.axis_angle_to_quat(jnp.asarray(aa, jnp.float32))

@@ -129,7 +129,8 @@ def test_windows_through_the_sweep(trained, windows, kind):
                                   jax.random.PRNGKey(0))
     assert out["reactor"].shape == (4, K, 22, 3) and out["reactor_rot"].shape == (4, K, 22, 4)
     assert "actor" not in out
-    err = np.linalg.norm(np.asarray(out["reactor"])[:, :, 0] - windows["reactor"][:, H:, 0], axis=-1)
+    err = np.linalg.norm(np.asarray(out["reactor"])[:, :, 0] - windows["reactor"][:, H:, 0],
+                         axis=-1)
     assert err.mean() < 0.5
     again, _ = batched_react(model, params, stats, a, text, has, seed=1)
     if kind == "interformer":   # deterministic: the seed does not matter

@@ -223,7 +223,8 @@ def test_joint_map_blend_and_builtin_detection(tmp_path):
     assert bvh.detect_rig(list(JOINT_NAMES)) is None
     names_cc = {n for e in bvh.CC_BASE_MAP.values() for n in ([e] if isinstance(e, str) else e[:2])}
     assert bvh.detect_rig(sorted(names_cc) + ["extra"]) == "cc_base"
-    names_cmu = {n for e in bvh.CMU_ASF_MAP.values() for n in ([e] if isinstance(e, str) else e[:2])}
+    names_cmu = {n for e in bvh.CMU_ASF_MAP.values()
+                 for n in ([e] if isinstance(e, str) else e[:2])}
     assert bvh.detect_rig(sorted(names_cmu)) == "cmu_asf"
     with pytest.raises(ValueError, match="not project joints"):
         bvh.load_bvh(path, joint_map={"L_thumb": "spine1"})
@@ -439,7 +440,8 @@ def test_cmu_smpl_like_geometry(cmu_loaded):
             assert sign * med(lat) > 0.12, (stem, side)
             lat_c = np.sum((j[:, I[f"{side}_collar"]] - j[:, I["neck"]]) * left, axis=-1)
             assert 0.02 < sign * med(lat_c) < sign * med(lat), (stem, side)  # collar inside
-            knee = j[:, I[f"{side}_knee"]] - 0.5 * (j[:, I[f"{side}_hip"]] + j[:, I[f"{side}_ankle"]])
+            knee = j[:, I[f"{side}_knee"]] - 0.5 * (j[:, I[f"{side}_hip"]]
+                                                    + j[:, I[f"{side}_ankle"]])
             assert med(np.sum(knee * fwd, axis=-1)) > 0.02, (stem, side)   # knees bend forward
             toe = j[:, I[f"{side}_foot"]] - j[:, I[f"{side}_ankle"]]
             assert med(np.sum(toe * fwd, axis=-1)) > 0.05, (stem, side)    # toes point forward

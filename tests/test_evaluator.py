@@ -41,7 +41,8 @@ def trained(tmp_path_factory, clips, encoder):
 
 def _rigid(j, yaw, shift):
     """Rotate (..., 3) points about +Z by ``yaw`` and translate by ``shift``."""
-    return np.asarray(R.rotate_z(np.asarray(j, np.float32), np.float32(yaw))) + np.asarray(shift, np.float32)
+    return (np.asarray(R.rotate_z(np.asarray(j, np.float32), np.float32(yaw)))
+            + np.asarray(shift, np.float32))
 
 
 def test_window_features_canonical_and_invariant():
@@ -68,7 +69,8 @@ def test_contrastive_loss_known_values():
     b = 8
     same = jnp.ones((b, 4)) / 2.0
     # All embeddings equal: uniform logits -> log B whatever the targets.
-    assert float(E.contrastive_loss(same, same, jnp.arange(b), 0.1)) == pytest.approx(math.log(b), rel=1e-5)
+    assert (float(E.contrastive_loss(same, same, jnp.arange(b), 0.1))
+            == pytest.approx(math.log(b), rel=1e-5))
     eye = jnp.eye(b)
     assert float(E.contrastive_loss(eye, eye, jnp.arange(b), 0.01)) < 1e-3
     # Two rows sharing a sentence are positives of each other: aligned pairs (0, 1) duplicated.

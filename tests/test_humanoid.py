@@ -135,7 +135,8 @@ def test_contacts_only_with_the_floor(model):
     assert names == set(H.CONTACT_GEOMS)
     # feet are boxes; shins, hands, pelvis in the list
     for g in ("L_ankle_geom", "R_foot_geom", "L_hand_geom"):
-        assert m.geom_type[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)] == mujoco.mjtGeom.mjGEOM_BOX
+        assert (m.geom_type[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g)]
+                == mujoco.mjtGeom.mjGEOM_BOX)
     # crossing limbs (both arms swung through the chest and each other) make no contact
     d = mujoco.MjData(m)
     d.qpos[:] = H.default_qpos(m)
@@ -155,7 +156,8 @@ def test_actor_mocap_bodies_do_not_collide(model):
     m = H.build_model(with_actor=True)
     assert m.nbody == 1 + 24 + 22 and m.nmocap == 22 and m.nq == model.nq and m.nu == model.nu
     ids = H.actor_body_ids(m)
-    assert [_name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in ids] == [f"actor_{n}" for n in S.JOINT_NAMES]
+    assert ([_name(m, mujoco.mjtObj.mjOBJ_BODY, i) for i in ids]
+            == [f"actor_{n}" for n in S.JOINT_NAMES])
     assert np.all(m.body_mocapid[ids] >= 0)
     np.testing.assert_array_equal(H.actor_mocap_ids(m), m.body_mocapid[ids])
     # the humanoid's index maps still hold with the actor added
@@ -214,7 +216,8 @@ def test_qpos_and_project_pose_agree_with_skeleton_fk(model):
         mj_q = d.xquat[H.BODY_OF_JOINT]
         dots = np.abs(np.sum(mj_q * np.asarray(glob[i]), -1))
         np.testing.assert_allclose(dots, 1.0, atol=1e-5)
-    np.testing.assert_allclose(np.asarray(H.quats_to_hinge_angles(lq[:, 1:])), ang[:, 1:], atol=1e-5)
+    np.testing.assert_allclose(np.asarray(H.quats_to_hinge_angles(lq[:, 1:])), ang[:, 1:],
+                               atol=1e-5)
     lq2, root2 = H.pose_from_qpos(qpos)
     np.testing.assert_allclose(np.abs(np.sum(np.asarray(lq2) * lq, -1)), 1.0, atol=1e-5)
     np.testing.assert_allclose(np.asarray(root2), root, atol=1e-6)
@@ -301,7 +304,8 @@ def test_pd_targets_wrap_and_lead():
     hq = np.asarray(H.hinge_angles_to_quats(ang.reshape(21, 3)))
     lq[list(H.HINGED_JOINTS)] = hq
     cur = np.zeros(63, np.float32)
-    cur[0] = -np.pi + 0.05                             # just across -pi: 0.15 rad away, not 2pi - 0.15
+    # just across -pi: 0.15 rad away, not 2pi - 0.15
+    cur[0] = -np.pi + 0.05
     t = np.asarray(H.pd_targets(cur, lq))
     np.testing.assert_allclose(t[0], -np.pi - 0.1, atol=1e-5)
     np.testing.assert_allclose(t[5], 0.3, atol=1e-5)
@@ -330,12 +334,14 @@ def test_gimbal_lock_gives_continuous_targets_and_velocities():
     canon = np.asarray(H.hinge_targets(lq))
     assert np.abs(np.diff(canon[:, knee], axis=0)).max() > 2.5         # the decomposition flips
     cur = ang[0].copy()
-    for t in range(T):                                                  # a body following the reference
+    # a body following the reference
+    for t in range(T):
         ctrl = np.asarray(H.pd_targets(cur, lq[t]))
         np.testing.assert_allclose(ctrl[knee:knee + 3], ang[t, knee:knee + 3], atol=1e-4)
         cur = ctrl
     vel = np.asarray(H.hinge_velocities(canon, 30.0))
-    assert np.abs(vel).max() < 30.0 * 0.03                             # ~0.8 rad/s, no 90 rad/s spike
+    # ~0.8 rad/s, no 90 rad/s spike
+    assert np.abs(vel).max() < 30.0 * 0.03
     # past the lock the canonical branch is the flipped one: residual / lead y acts with sign -1
     late = ang[-1].copy()
     r = np.zeros(63, np.float32)

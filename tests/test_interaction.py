@@ -163,7 +163,8 @@ def test_standing_reference_is_held(standing_run):
     """Zero policy + standing plans: the simulated reactor stays on the plan (hand-computable:
     the standing pose WARMUP_DISTANCE in front of the actor, facing it, soles on the floor)."""
     actor, _, out = standing_run
-    want = ML.standing_motion(1, root_xy=(0.0, 0.0), yaw=0.0).joints[0]     # actor at (WARMUP_DISTANCE, 0)
+    # actor at (WARMUP_DISTANCE, 0)
+    want = ML.standing_motion(1, root_xy=(0.0, 0.0), yaw=0.0).joints[0]
     assert not out["reset"].any() and int(out["events"][-1]) == 0
     assert out["error"].max() < 0.03                                       # m, sim vs target
     assert np.abs(out["target"] - want).max() < 0.03                       # target = standing

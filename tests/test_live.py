@@ -109,7 +109,8 @@ def test_layouts_map_to_smpl_and_y_up_converts():
     pose = standing_pose((0.3, -0.2), 0.7)
     # Kinect-25 built from the SMPL pose: mapped joints come back exactly
     by = {n: pose[JOINT_INDEX[s]] for s, n in [
-        ("L_hip", "HipLeft"), ("R_hip", "HipRight"), ("L_knee", "KneeLeft"), ("R_knee", "KneeRight"),
+        ("L_hip", "HipLeft"), ("R_hip", "HipRight"), ("L_knee", "KneeLeft"),
+        ("R_knee", "KneeRight"),
         ("L_ankle", "AnkleLeft"), ("R_ankle", "AnkleRight"), ("L_foot", "FootLeft"),
         ("R_foot", "FootRight"), ("head", "Head"), ("L_shoulder", "ShoulderLeft"),
         ("R_shoulder", "ShoulderRight"), ("L_elbow", "ElbowLeft"), ("R_elbow", "ElbowRight"),
@@ -133,9 +134,11 @@ def test_layouts_map_to_smpl_and_y_up_converts():
     np.testing.assert_allclose(m2.joints, pose, atol=1e-5)
     # CMU BVH names, as a dict with only some joints: the rest are missing (confidence 0)
     m3 = P.parse_actor({"type": "actor", "t": 0.0, "layout": "cmu_bvh",
-                        "joints": {"hip": [0, 0, 0.9], "head": [0, 0, 1.6], "lfemur": [0, 0.1, 0.85]}})
+                        "joints": {"hip": [0, 0, 0.9], "head": [0, 0, 1.6],
+                                   "lfemur": [0, 0.1, 0.85]}})
     assert m3.confidence[0] == 1 and m3.confidence[JOINT_INDEX["head"]] == 1
-    assert m3.confidence[JOINT_INDEX["L_elbow"]] == 0 and np.isnan(m3.joints[JOINT_INDEX["L_elbow"]]).all()
+    assert (m3.confidence[JOINT_INDEX["L_elbow"]] == 0
+            and np.isnan(m3.joints[JOINT_INDEX["L_elbow"]]).all())
 
 
 @pytest.mark.parametrize("msg, code", [
@@ -183,7 +186,8 @@ def test_completer_fills_legs_and_keeps_last_good(actor_clip):
     out = comp.complete(upper, conf)
     assert np.isfinite(out).all()
     assert np.all(out[legs, 2] < 0.6) and np.all(out[[7, 8, 10, 11], 2] < 0.12)
-    np.testing.assert_allclose(out[JOINT_INDEX["head"]], actor_clip[0, JOINT_INDEX["head"]], atol=1e-6)
+    np.testing.assert_allclose(out[JOINT_INDEX["head"]], actor_clip[0, JOINT_INDEX["head"]],
+                               atol=1e-6)
     # seen, then lost: the last good value relative to the pelvis, moved with the pelvis
     comp.reset()
     full = actor_clip[10].astype(np.float64)
@@ -272,7 +276,8 @@ def test_stream_basic_and_http(server, actor_clip):
     with connect(server.url) as ws:
         r = Reader(ws)
         hello = _strict(ws.recv(timeout=5))
-        assert hello["type"] == "hello" and hello["accepts_actor"] and hello["joint_names"] == list(JOINT_NAMES)
+        assert (hello["type"] == "hello" and hello["accepts_actor"]
+                and hello["joint_names"] == list(JOINT_NAMES))
         stream(ws, actor_clip, 0, 75)
         r.pump(0.3)
     assert_finite_frames(r.frames)
@@ -474,9 +479,11 @@ def test_stream_real_cmu_capture_in_bvh_layout_y_up(server):
 
     f = B.parse_bvh(bvh_path)
     names = list(P.CMU_BVH_NAMES)
-    pos = B.bvh_forward_kinematics(f.skeleton, f.values[::4][:40], names) * B.CMU_UNIT  # 120 -> 30 fps
+    # 120 -> 30 fps
+    pos = B.bvh_forward_kinematics(f.skeleton, f.values[::4][:40], names) * B.CMU_UNIT
     idx = f.skeleton.index
-    expected = B.map_joints(f.skeleton, pos, B.CMU_ASF_MAP) @ Y_UP_TO_Z_UP_MATRIX.T.astype(np.float64)
+    expected = (B.map_joints(f.skeleton, pos, B.CMU_ASF_MAP)
+                @ Y_UP_TO_Z_UP_MATRIX.T.astype(np.float64))
     with connect(server.url) as ws:
         r = Reader(ws)
         for i in range(len(pos)):

@@ -43,7 +43,8 @@ class CDP:
                 return m["result"]
 
     def eval(self, expr: str):
-        return self.call("Runtime.evaluate", expression=expr, returnByValue=True)["result"].get("value")
+        return self.call("Runtime.evaluate", expression=expr,
+                         returnByValue=True)["result"].get("value")
 
     def close(self):
         self.ws.close()
@@ -92,7 +93,8 @@ def test_viewer_shows_both_people_moving_and_stats(served, tmp_path):
             assert proc.poll() is None, "chromium exited"
             time.sleep(0.1)
         port = int(port_file.read_text().split()[0])
-        targets = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10).read())
+        targets = json.loads(urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list",
+                                                    timeout=10).read())
         page = next(t for t in targets if t["type"] == "page")
         cdp = CDP(page["webSocketDebuggerUrl"])
         cdp.call("Page.enable")

@@ -35,7 +35,8 @@ def test_fid_scaled_set_and_scipy_reference():
     s = np.cov(x, rowvar=False)
     mu = x.mean(0)
     want = np.trace(s) + np.sum(mu ** 2)
-    assert float(M.fid(x.astype(np.float32), 2 * x.astype(np.float32))) == pytest.approx(want, rel=1e-3)
+    assert (float(M.fid(x.astype(np.float32), 2 * x.astype(np.float32)))
+            == pytest.approx(want, rel=1e-3))
     # Against the classic scipy.linalg.sqrtm formula on a correlated pair.
     y = _rng(2).normal(size=(300, 8)) @ _rng(3).normal(size=(8, 8)) + 0.3
     s2, mu2 = np.cov(y, rowvar=False), y.mean(0)
@@ -47,7 +48,8 @@ def test_fid_scaled_set_and_scipy_reference():
 def test_diversity_gaussian_known_mean_distance():
     d = 64
     x = _rng(4).normal(size=(2000, d)).astype(np.float32)
-    # |x - y| for independent N(0, I_d) vectors is sqrt(2) * chi_d: mean 2 Gamma((d+1)/2) / Gamma(d/2).
+    # |x - y| for independent N(0, I_d) vectors is sqrt(2) * chi_d:
+    # mean 2 Gamma((d+1)/2) / Gamma(d/2).
     want = 2.0 * math.exp(special.gammaln((d + 1) / 2) - special.gammaln(d / 2))
     got = float(M.diversity(x, pairs=200, seed=0))
     assert got == pytest.approx(want, rel=0.03)
@@ -152,7 +154,8 @@ def test_collinear_capsules_overlap_and_separation():
     exact = (math.pi * r * r * 0.1 + 4 / 3 * math.pi * r ** 3) * 1e6
     got = float(M.capsule_overlap_volume(a, [r], b, [r]))
     assert got == pytest.approx(exact, rel=0.05)
-    assert float(M.capsule_overlap_volume(a, [r], a + np.array([0, 0.11, 0], np.float32), [r])) == 0.0
+    assert float(M.capsule_overlap_volume(a, [r], a + np.array([0, 0.11, 0], np.float32),
+                                          [r])) == 0.0
 
 
 def test_interpenetration_volume_bodies():
@@ -270,7 +273,8 @@ def test_metrics_jit_and_vmap():
     f = jax.jit(M.fid)
     assert float(f(x, y)) == pytest.approx(8.0, rel=1e-3)
     div = jax.jit(M.diversity, static_argnames="pairs")
-    assert float(div(x, pairs=100, seed=3)) == pytest.approx(float(M.diversity(x, 100, 3)), rel=1e-6)
+    assert (float(div(x, pairs=100, seed=3))
+            == pytest.approx(float(M.diversity(x, 100, 3)), rel=1e-6))
     rp = jax.jit(M.r_precision, static_argnames=("batch", "top", "query"))
     np.testing.assert_allclose(np.asarray(rp(x, x, batch=32, top=(1, 5))), [1.0, 1.0])
     j = _rng(11).normal(size=(4, 6, 22, 3)).astype(np.float32)

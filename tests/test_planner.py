@@ -36,7 +36,8 @@ def test_text_mask_selects_null_embedding():
     m = Denoiser(cfg, rep.FEATURE_DIM, 4, 6)
     p = init_denoiser(m, jax.random.PRNGKey(0), 8)
     # Perturb every zero-initialised kernel so the output depends on the inputs.
-    p = jax.tree_util.tree_map(lambda x: x + 0.05 * jax.random.normal(jax.random.PRNGKey(1), x.shape), p)
+    p = jax.tree_util.tree_map(
+        lambda x: x + 0.05 * jax.random.normal(jax.random.PRNGKey(1), x.shape), p)
     z, h, t = jnp.ones((2, 6, 443)), jnp.ones((2, 4, 443)), jnp.array([1, 1])
     txt = jax.random.normal(jax.random.PRNGKey(2), (2, 8))
     off = m.apply({"params": p}, z, h, t, txt, jnp.zeros(2))

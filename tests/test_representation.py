@@ -32,7 +32,8 @@ def _np_quat_mul(a, b):
     aw, ax, ay, az = np.moveaxis(a, -1, 0)
     bw, bx, by, bz = np.moveaxis(b, -1, 0)
     return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], -1)
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw],
+                    -1)
 
 
 def _np_quat_rotate(q, v):
@@ -55,7 +56,8 @@ def smooth_motion(T: int, seed: int, speed: float = 1.0, scale: float = 1.0):
     """A random smooth FK motion walking around: joints (T,22,3), local rotations (T,22,4)."""
     r = np.random.default_rng(seed)
     t = (np.arange(T) / 30.0)[:, None, None]
-    aa = 0.5 * np.sin(2 * np.pi * (r.uniform(0.2, 1.5, (1, 22, 3)) * t + r.uniform(0, 1, (1, 22, 3))))
+    aa = 0.5 * np.sin(2 * np.pi * (r.uniform(0.2, 1.5, (1, 22, 3)) * t
+                                   + r.uniform(0, 1, (1, 22, 3))))
     aa[:, 0, :2] *= 0.2
     aa[:, 0, 2] = r.uniform(-np.pi, np.pi) + r.uniform(-1.5, 1.5) * t[:, 0, 0]
     ang = np.linalg.norm(aa, axis=-1, keepdims=True)
@@ -208,8 +210,8 @@ def test_contact_field_marks_close_joints():
     f = np.asarray(jax.jit(rep.contact_field)(r, a, 0.2)).reshape(10, 6, 6)
     ri, ai = S.CONTACT_JOINTS.index(21), S.CONTACT_JOINTS.index(20)
     assert (f[:, ri, ai] == 1).all()
-    d = np.linalg.norm(r[:, list(S.CONTACT_JOINTS)][:, :, None] - a[:, list(S.CONTACT_JOINTS)][:, None],
-                       axis=-1)
+    d = np.linalg.norm(r[:, list(S.CONTACT_JOINTS)][:, :, None]
+                       - a[:, list(S.CONTACT_JOINTS)][:, None], axis=-1)
     np.testing.assert_array_equal(f, (d < 0.2).astype(np.float32))
 
 
@@ -288,7 +290,8 @@ def test_foot_velocity_world_is_differentiable():
     np.testing.assert_allclose(np.asarray(fr)[1:], np.diff(r[:, idx], axis=0) * 30.0, atol=5e-3)
     np.testing.assert_allclose(np.asarray(fa)[1:], np.diff(a[:, idx], axis=0) * 30.0, atol=5e-3)
     g = jax.jit(jax.grad(lambda zz: jnp.sum(rep.foot_velocity_world(zz)[0] ** 2)))(z)
-    assert g.shape == z.shape and np.isfinite(np.asarray(g)).all() and np.abs(np.asarray(g)).max() > 0
+    assert (g.shape == z.shape and np.isfinite(np.asarray(g)).all()
+            and np.abs(np.asarray(g)).max() > 0)
 
 
 def test_bad_shapes_raise():

@@ -32,7 +32,8 @@ def test_quat_matrix_roundtrip_and_against_scipy(quats):
     m = np.asarray(R.quat_to_matrix(quats))
     ref = Rotation.from_quat(quats[:, [1, 2, 3, 0]]).as_matrix()
     np.testing.assert_allclose(m, ref, atol=2e-6)
-    np.testing.assert_allclose(m @ np.swapaxes(m, -1, -2), np.broadcast_to(np.eye(3), m.shape), atol=2e-6)
+    np.testing.assert_allclose(m @ np.swapaxes(m, -1, -2), np.broadcast_to(np.eye(3), m.shape),
+                               atol=2e-6)
     _same_rotation(R.matrix_to_quat(m), quats)
     assert np.all(np.asarray(R.matrix_to_quat(m))[:, 0] >= 0)
 
@@ -74,17 +75,21 @@ def test_mul_rotate_conj_consistent(quats):
     a, b = quats[:-1], quats[1:]
     v = np.random.default_rng(3).normal(size=(len(a), 3)).astype(np.float32)
     ab = R.quat_mul(a, b)
-    np.testing.assert_allclose(R.quat_rotate(ab, v), R.quat_rotate(a, R.quat_rotate(b, v)), atol=1e-5)
-    np.testing.assert_allclose(R.quat_to_matrix(ab), R.quat_to_matrix(a) @ R.quat_to_matrix(b), atol=1e-5)
+    np.testing.assert_allclose(R.quat_rotate(ab, v), R.quat_rotate(a, R.quat_rotate(b, v)),
+                               atol=1e-5)
+    np.testing.assert_allclose(R.quat_to_matrix(ab), R.quat_to_matrix(a) @ R.quat_to_matrix(b),
+                               atol=1e-5)
     np.testing.assert_allclose(R.quat_rotate(R.quat_conj(a), R.quat_rotate(a, v)), v, atol=1e-5)
-    np.testing.assert_allclose(R.quat_rotate(a, v), np.einsum("nij,nj->ni", R.quat_to_matrix(a), v), atol=1e-5)
+    np.testing.assert_allclose(R.quat_rotate(a, v), np.einsum("nij,nj->ni", R.quat_to_matrix(a), v),
+                               atol=1e-5)
 
 
 def test_yaw_helpers():
     yaw = np.linspace(-3, 3, 13).astype(np.float32)
     v = np.tile(np.array([[1.0, 2.0, 3.0]], np.float32), (13, 1))
     np.testing.assert_allclose(R.rotate_z(v, yaw), R.quat_rotate(R.yaw_to_quat(yaw), v), atol=1e-5)
-    np.testing.assert_allclose(R.yaw_to_matrix(yaw), R.quat_to_matrix(R.yaw_to_quat(yaw)), atol=1e-6)
+    np.testing.assert_allclose(R.yaw_to_matrix(yaw), R.quat_to_matrix(R.yaw_to_quat(yaw)),
+                               atol=1e-6)
 
 
 def test_quat_between_slerp_angle():
@@ -100,8 +105,10 @@ def test_quat_between_slerp_angle():
                                np.arccos(np.clip(np.sum(an * bn, -1), -1, 1)), atol=2e-3)
     opp = R.quat_between(jnp.array([1.0, 0, 0]), jnp.array([-1.0, 0, 0]))
     np.testing.assert_allclose(R.quat_rotate(opp, jnp.array([1.0, 0, 0])), [-1, 0, 0], atol=1e-6)
-    qa, qb = R.axis_angle_to_quat(jnp.array([0, 0, 0.2])), R.axis_angle_to_quat(jnp.array([0, 0, 1.0]))
-    np.testing.assert_allclose(R.quat_to_axis_angle(R.quat_slerp(qa, qb, 0.5)), [0, 0, 0.6], atol=1e-5)
+    qa, qb = (R.axis_angle_to_quat(jnp.array([0, 0, 0.2])),
+              R.axis_angle_to_quat(jnp.array([0, 0, 1.0])))
+    np.testing.assert_allclose(R.quat_to_axis_angle(R.quat_slerp(qa, qb, 0.5)), [0, 0, 0.6],
+                               atol=1e-5)
     np.testing.assert_allclose(R.quat_slerp(qa, qb, 0.0), qa, atol=1e-6)
 
 
@@ -129,7 +136,8 @@ def test_heading_and_height():
     turned = np.asarray(R.rotate_z(jnp.asarray(S.REST_POSITIONS), 1.0))
     assert abs(float(S.heading_yaw(turned)) - 1.0) < 1e-5
     assert 1.6 < S.standing_height(S.REST_POSITIONS[None]) < 1.8
-    assert abs(S.standing_height(S.REST_POSITIONS[None] * 1.1) - 1.1 * S.standing_height(S.REST_POSITIONS[None])) < 1e-3
+    assert abs(S.standing_height(S.REST_POSITIONS[None] * 1.1)
+               - 1.1 * S.standing_height(S.REST_POSITIONS[None])) < 1e-3
     stand = S.standing_pose((1.0, 2.0), np.pi / 2)
     assert stand[20, 2] < 1.0 and stand[21, 2] < 1.0  # arms down
     assert abs(float(S.heading_yaw(stand)) - np.pi / 2) < 1e-4

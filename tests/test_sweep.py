@@ -25,7 +25,8 @@ def test_sweep_rows_and_report(tmp_path, capsys, monkeypatch):
     from humanx_jax.text import TextEncoder
 
     def no_encoder(*a, **k):
-        raise AssertionError("the sweep loaded the text encoder although the cache has every prompt")
+        raise AssertionError("the sweep loaded the text encoder although the cache has "
+                             "every prompt")
 
     monkeypatch.setattr(TextEncoder, "load", no_encoder)
     out = tmp_path / "r.json"

@@ -183,7 +183,8 @@ def test_hands_meet_in_contact_kinds(clips):
 
 def test_left_hand_variant_is_a_mirror():
     """A left-handed handshake joins the two left wrists, and its text says so."""
-    seed = next(s for s in range(40) if synth.generate_clip_info("handshake", s)[1]["hand"] == "left")
+    seed = next(s for s in range(40)
+                if synth.generate_clip_info("handshake", s)[1]["hand"] == "left")
     clip, info = synth.generate_clip_info("handshake", seed)
     c = info["contact"]
     left = np.linalg.norm(clip.actor.joints[:, 20] - clip.reactor.joints[:, 20], axis=-1)

@@ -20,7 +20,8 @@ TINY = REPO / "configs" / "eval" / "tiny.yaml"
 
 def test_small_helpers_known_answers():
     assert split_iterations(1000, (4000, 3000, 3000)) == [400, 300, 300]
-    assert split_iterations(7, (1, 1, 1)) == [2, 3, 2] and sum(split_iterations(1001, (1, 2, 3))) == 1001
+    assert (split_iterations(7, (1, 1, 1)) == [2, 3, 2]
+            and sum(split_iterations(1001, (1, 2, 3))) == 1001)
     assert split_iterations(6, (1, 0, 0)) == [6, 0, 0]
     with pytest.raises(ValueError):
         split_iterations(10, (1, 1))
@@ -52,7 +53,8 @@ def test_table_config_rows_and_shared_models():
                 "non-canonical", "CAMDM-style", "InterFormer-style", "h=20, k=20"]
     assert len({keys[n] for n in distinct}) == len(distinct)
     # loss weights do not change the sampler: one compiled window for both
-    assert arch_key(cfg["ours"]) == arch_key(cfg["w/o L_inter"]) != arch_key(cfg["diffusion steps 2"])
+    assert (arch_key(cfg["ours"]) == arch_key(cfg["w/o L_inter"])
+            != arch_key(cfg["diffusion steps 2"]))
     # the budget knob scales every row
     big = load_table(TABLE, iterations=1500)
     assert sum(row_config(big, big.rows[2]).planner_train.phase_steps) == 1500

@@ -160,7 +160,8 @@ def test_motion_lib_velocities(lib):
     np.testing.assert_allclose(np.asarray(lib.joint_angvel[o + 3]), [[0, 0, 0.3]] * 22, atol=1e-3)
     # hinge velocities zero (the pose does not change), last frame repeats the previous one
     np.testing.assert_allclose(np.asarray(lib.hinge_vel[o:o + 40]), 0.0, atol=1e-3)
-    np.testing.assert_array_equal(np.asarray(lib.root_vel[o + 39]), np.asarray(lib.root_vel[o + 38]))
+    np.testing.assert_array_equal(np.asarray(lib.root_vel[o + 39]),
+                                  np.asarray(lib.root_vel[o + 38]))
     # a moving clip whose length is not a bucket length (the library pads it to one to compile
     # once per bucket): the same velocities as humanoid.hinge_velocities on the clip alone
     o1, n1 = int(lib.offsets[1]), int(lib.lengths[1])
@@ -282,7 +283,8 @@ def test_phc_reward_known_values(lib):
     # every body rotated 0.3 rad; velocities off by 2 m/s and 3 rad/s
     dq = R.axis_angle_to_quat(jnp.array([0.0, 0.3, 0.0]))
     sim = T.Kinematics(fr.joints, R.quat_mul(jnp.broadcast_to(dq, (22, 4)), fr.global_quats),
-                       fr.joint_vel + jnp.array([0.0, 2.0, 0.0]), fr.joint_angvel + 3.0 / np.sqrt(3))
+                       fr.joint_vel + jnp.array([0.0, 2.0, 0.0]),
+                       fr.joint_angvel + 3.0 / np.sqrt(3))
     r, err = T.phc_reward(sim, fr, jnp.float32(0.0), cfg)
     assert float(err["rot"]) == pytest.approx(0.09, rel=1e-3)
     assert float(err["vel"]) == pytest.approx(4.0, rel=1e-4)
@@ -314,7 +316,8 @@ def test_actor_weight_and_root_penalty():
     lift = real + np.array([0.0, 0.0, 0.3], np.float32)
     assert float(T.actor_weight(lift, real, True, 0.5)) == pytest.approx(0.0, abs=1e-6)
     assert float(T.actor_weight(real + 3.0, real, True, 0.5)) == pytest.approx(1.0)
-    assert float(T.actor_weight(opp + np.float32(0.1), real, True, 0.5)) == pytest.approx(1.0, abs=1e-5)
+    assert (float(T.actor_weight(opp + np.float32(0.1), real, True, 0.5))
+            == pytest.approx(1.0, abs=1e-5))
     assert float(T.actor_weight(shift, real, False, 0.5)) == 0.0
     # root penalty: zero beyond 0.4 m (ground plane), linear inside, -1 at contact
     a = jnp.array([0.0, 0.0, 0.9])
@@ -334,7 +337,8 @@ def test_reward_blend_and_default_pose(lib):
     dflt = T.default_pose(sim.joints[0], sim.quats[0], cfg.scale)
     np.testing.assert_allclose(np.asarray(dflt), np.asarray(fr.joints), atol=1e-5)
     r, parts = T.reward_terms(sim, fr, real, real, fr.actor[0], fr.present, 0.0, cfg)
-    assert float(parts["w"]) == pytest.approx(0.0, abs=1e-6) and float(r) == pytest.approx(1.0, abs=1e-5)
+    assert (float(parts["w"]) == pytest.approx(0.0, abs=1e-6)
+            and float(r) == pytest.approx(1.0, abs=1e-5))
     # an opposite prediction: w = 1 -> reward = r_default (0.5 here) + r_root (0: 1.5 m away)
     opp = real.at[1:].set(real[0] - (real[1:] - real[0]))
     r, parts = T.reward_terms(sim, fr, real, opp, fr.actor[0], fr.present, 0.0, cfg)
@@ -342,7 +346,8 @@ def test_reward_blend_and_default_pose(lib):
     assert float(r) == pytest.approx(0.5, abs=1e-4)
     # the actor right on the reactor's root: r_root = -1
     r, parts = T.reward_terms(sim, fr, real, opp, sim.joints[0], fr.present, 0.0, cfg)
-    assert float(parts["r_root"]) == pytest.approx(-1.0) and float(r) == pytest.approx(-0.5, abs=1e-4)
+    assert (float(parts["r_root"]) == pytest.approx(-1.0)
+            and float(r) == pytest.approx(-0.5, abs=1e-4))
     # the contact proxy: reactor joints near actor bones
     assert float(T.actor_contacts(fr.joints, fr.actor, 0.1)) == 0.0
     assert float(T.actor_contacts(fr.joints, fr.joints, 0.1)) == 22.0
@@ -410,7 +415,8 @@ def test_reset_draws_collide_episodes(lib):
                 s = e.reset_to(jax.random.PRNGKey(seed), jnp.int32(clip), jnp.int32(3))
                 i = s.info
                 want = p > 0 and clip == 0 and bool(lib.present[int(i["pred_clip"])])
-                assert bool(i["collide"]) == want and not (bool(i["collide"]) and bool(i["mismatch"]))
+                assert (bool(i["collide"]) == want
+                        and not (bool(i["collide"]) and bool(i["mismatch"])))
                 assert 0.2 <= float(i["gap"]) <= 0.5 and abs(float(i["angle"])) <= 0.8
                 if want:
                     fr = ML.frame(lib, clip, 3)
@@ -443,7 +449,8 @@ def test_reset_hides_the_actor_with_absent_prob(lib):
                 i, fr = s.info, ML.frame(lib, clip, 3)
                 hidden = p > 0 and clip != 2
                 assert bool(i["absent"]) == hidden
-                assert float(s.obs[T.OBS_SLICES["actor_present"]][0]) == float(clip != 2 and not hidden)
+                assert (float(s.obs[T.OBS_SLICES["actor_present"]][0])
+                        == float(clip != 2 and not hidden))
                 if hidden:
                     assert not bool(i["collide"])                      # hidden beats collide
                     real, pred, true = (np.asarray(a) for a in e._actor_obs(i, fr, i["t"],
@@ -459,7 +466,8 @@ def test_reset_hides_the_actor_with_absent_prob(lib):
                         assert float(s1.obs[T.OBS_SLICES["actor_present"]][0]) == 0.0
                 elif clip != 2:
                     _, _, true = e._actor_obs(i, fr, i["t"], jax.random.PRNGKey(1))
-                    assert np.linalg.norm(np.asarray(true)[0, :2] - np.asarray(fr.joints[0, :2])) < 5
+                    assert np.linalg.norm(np.asarray(true)[0, :2]
+                                          - np.asarray(fr.joints[0, :2])) < 5
     assert stepped
 
 
@@ -579,7 +587,8 @@ def test_episode_end_returns_the_first_info_for_brax_autoreset(env, lib):
               jnp.zeros(63))
     first = step(s, jnp.zeros(63))
     assert int(s3.info["t"]) == 6 and float(s3.done) == 0.0
-    assert abs(float(s3.metrics["tracking_error_mm"]) - float(first.metrics["tracking_error_mm"])) < 1.0
+    assert abs(float(s3.metrics["tracking_error_mm"])
+               - float(first.metrics["tracking_error_mm"])) < 1.0
     # the clip's last frame ends the episode too, and restarts the reference time
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(88))
     end = step(s, jnp.zeros(63))
@@ -592,7 +601,8 @@ def test_action_rate_penalty_and_the_previous_action(env):
     a = jnp.zeros(63).at[:3].set(jnp.array([2.0, -0.5, 0.25]))
     prev = jnp.zeros(63).at[0].set(0.5)
     # clipped: (1 - 0.5)^2 + 0.5^2 + 0.25^2 over 63 joints-axes
-    assert float(T.action_rate_penalty(a, prev)) == pytest.approx((0.25 + 0.25 + 0.0625) / 63, rel=1e-5)
+    assert (float(T.action_rate_penalty(a, prev))
+            == pytest.approx((0.25 + 0.25 + 0.0625) / 63, rel=1e-5))
     e, reset_to, step = env
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(5))
     assert np.all(np.asarray(s.info["prev_action"]) == 0.0)
@@ -618,7 +628,8 @@ def test_zero_action_standing_stays_alive_30_steps(env, lib):
     assert int(s.info["t"]) == 30
     # the env's joints (FK of the final qpos) vs MJX's xpos of the last substep (1/120 s older)
     kin = T.kinematics_of(s.pipeline_state)
-    assert np.abs(np.asarray(kin.joints) - np.asarray(H.joint_positions(s.pipeline_state))).max() < 0.01
+    assert np.abs(np.asarray(kin.joints)
+                  - np.asarray(H.joint_positions(s.pipeline_state))).max() < 0.01
     assert max(errs) < 60.0, errs                    # mm
     assert min(rewards) > 0.6 and float(s.metrics["success"]) == 1.0
     assert float(s.metrics["actor_contacts"]) == 0.0 and float(s.metrics["w"]) < 0.01
@@ -649,7 +660,8 @@ def test_brax_ppo_runs_on_the_tracking_env():
         make_policy, params, metrics = ppo.train(
             environment=env, num_timesteps=320, num_evals=1, episode_length=20, num_envs=8,
             batch_size=8, num_minibatches=1, unroll_length=10, num_updates_per_batch=1,
-            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0, use_pmap_on_reset=False,
+            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0,
+            use_pmap_on_reset=False,
             network_factory=net, progress_fn=lambda s, m: got.append((s, dict(m))))
         steps = got[-1][0]
         assert steps >= 320, got

@@ -142,9 +142,11 @@ def test_online_planner_react(tmp_path, data_dir):
     assert np.allclose(res["reactor"][0], res["reactor"][19])
     gap = np.linalg.norm(res["reactor"][0, 0, :2] - actor[0, 0, :2])
     assert gap == pytest.approx(np.hypot(1.0, 0.3), abs=1e-3)
-    again = OnlinePlanner(planner, params, stats, enc.embed, seed=3).react(actor, "two people shake hands")
+    again = OnlinePlanner(planner, params, stats, enc.embed, seed=3).react(
+        actor, "two people shake hands")
     np.testing.assert_array_equal(res["reactor"], again["reactor"])  # deterministic per seed
-    other = OnlinePlanner(planner, params, stats, enc.embed, seed=4).react(actor, "two people shake hands")
+    other = OnlinePlanner(planner, params, stats, enc.embed, seed=4).react(
+        actor, "two people shake hands")
     assert np.abs(other["reactor"][20:] - res["reactor"][20:]).max() > 1e-4
     # The prompt may change at any window, and no prompt at all works too.
     changing = online.react(actor, lambda i: ["wave", None, "hug"][i])

@@ -188,7 +188,8 @@ def test_normal_policy_starts_as_pd_with_the_given_std():
     np.testing.assert_allclose(np.asarray(std), 0.3, rtol=1e-6)
     np.testing.assert_array_equal(np.asarray(P.act(nets, params, obs)), 0.0)
     # the rest of the network is initialised as usual (the gradient reaches the mean head)
-    g = jax.grad(lambda p: jnp.sum(nets.policy_network.apply(params[0], p, obs)[0] * obs[:, :63]))(params[1])
+    g = jax.grad(lambda p: jnp.sum(nets.policy_network.apply(params[0], p, obs)[0]
+                                   * obs[:, :63]))(params[1])
     assert any(float(jnp.abs(x).max()) > 0 for x in jax.tree_util.tree_leaves(g))
 
 

@@ -53,7 +53,8 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
         @jax.jit
         def physics(data):
             def body(d, _):
-                d = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, x: jax.vmap(mjx.step, (None, 0))(env.mx, x), d)
+                d = jax.lax.fori_loop(0, H.SUBSTEPS,
+                                      lambda _, x: jax.vmap(mjx.step, (None, 0))(env.mx, x), d)
                 return d, ()
             return jax.lax.scan(body, data, (), length=steps)[0]
 
@@ -65,7 +66,8 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
             return jax.lax.scan(body, s, (), length=steps)[0]
 
         row = {"envs": int(n), "steps": int(steps), "device": str(jax.devices()[0].device_kind)}
-        for name, fn, arg in (("physics", physics, state.pipeline_state), ("env_policy", with_policy, state)):
+        for name, fn, arg in (("physics", physics, state.pipeline_state),
+                              ("env_policy", with_policy, state)):
             t0 = time.time()
             lowered = fn.lower(arg).compile()
             row[f"{name}_compile_s"] = round(time.time() - t0, 2)
@@ -76,7 +78,8 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
             jax.block_until_ready(out)
             dt = time.time() - t0
             row[f"{name}_steps_per_s"] = round(n * steps / dt, 1)
-            finite = jnp.all(jnp.isfinite((out.qpos if name == "physics" else out.pipeline_state.qpos)))
+            finite = jnp.all(jnp.isfinite((out.qpos if name == "physics"
+                                           else out.pipeline_state.qpos)))
             row[f"{name}_finite"] = bool(finite)
         rows.append(row)
         print(json.dumps(row), flush=True)
@@ -97,7 +100,8 @@ def bench_train(cfg, epochs: int = 2) -> dict:
     tc = cfg.tracker
     ecfg = env_config(cfg)
     env = TrackingEnv(_bench_libraries(cfg), ecfg)
-    epoch = max(steps_per_epoch(tc), int(round(tc.epoch_steps / steps_per_epoch(tc))) * steps_per_epoch(tc))
+    epoch = max(steps_per_epoch(tc),
+                int(round(tc.epoch_steps / steps_per_epoch(tc))) * steps_per_epoch(tc))
     t0 = time.time()
     seen = []
     kw = ppo_kwargs(tc, ecfg.episode_length)
@@ -108,11 +112,13 @@ def bench_train(cfg, epochs: int = 2) -> dict:
     # the first epoch's time includes the compile: subtract one steady epoch from it
     first_s = seen[0][1] - t0
     compile_s = first_s - (epoch / sps[-1] if len(sps) > 1 else 0.0)
-    row = {"num_envs": tc.num_envs, "devices": jax.local_device_count() if not tc.devices else tc.devices,
+    row = {"num_envs": tc.num_envs,
+           "devices": jax.local_device_count() if not tc.devices else tc.devices,
            "device": str(jax.devices()[0].device_kind), "epoch_env_steps": epoch, "epochs": epochs,
            "first_epoch_s": round(first_s, 1), "compile_s": round(compile_s, 1),
            # the first epoch also compiles the training step; the later ones are steady state
-           "sps_per_epoch": [round(x, 1) for x in sps], "sps_steady": round(sps[-1], 1) if sps else None,
+           "sps_per_epoch": [round(x, 1) for x in sps],
+           "sps_steady": round(sps[-1], 1) if sps else None,
            "total_s": round(time.time() - t0, 1)}
     print(json.dumps(row), flush=True)
     return row

@@ -72,7 +72,8 @@ def device_put_replicated(x: Any, devices: Sequence[Any]) -> Any:
     ``devices[i]``.
     """
     devs = _check_devices(devices, "device_put_replicated")
-    sharding = NamedSharding(Mesh(np.array(devs), (_REPLICATED_AXIS,)), PartitionSpec(_REPLICATED_AXIS))
+    sharding = NamedSharding(Mesh(np.array(devs), (_REPLICATED_AXIS,)),
+                             PartitionSpec(_REPLICATED_AXIS))
 
     def put(leaf):
         leaf = jnp.asarray(leaf)

@@ -75,7 +75,8 @@ def load_clips(cfg: Config, data_dir=None):
         train, val = [], []
         for item in clips:
             inter = load_npz(root / "clips" / f"{item['name']}.npz")
-            (train if item["split"] == "train" else val if item["split"] == "val" else []).append(inter)
+            (train if item["split"] == "train" else val if item["split"] == "val"
+             else []).append(inter)
         return train, val
     if cfg.data.dataset != "synthetic":
         raise ValueError(f"dataset {cfg.data.dataset!r}: pass --data with the converted folder")
@@ -117,7 +118,8 @@ def embed_texts(clips, encoder_name: str, max_length: int, cache=None):
             if str(f["encoder"]) == encoder_name and int(f["max_length"]) == max_length:
                 have = {str(t): i for i, t in enumerate(f["texts"])}
                 if all(t in have for t in uniq):
-                    emb = np.asarray(f["embeddings"])[[have[t] for t in uniq]].reshape(len(uniq), -1)
+                    emb = np.asarray(f["embeddings"])[[have[t] for t in uniq]].reshape(
+                        len(uniq), -1)
     if emb is None:
         from humanx_jax.text import TextEncoder
 
@@ -153,7 +155,8 @@ def compute_stats(planner: Planner, sampler, batches: int = 8):
         b = sampler.batch(i)
         zs.append(np.asarray(feat(b["reactor"][:, :win], b["actor"][:, :win])))
     stats = windows_lib.compute_stats(np.concatenate(zs).reshape(-1, rep.FEATURE_DIM))
-    return {"mean": np.asarray(stats["mean"], np.float32), "std": np.asarray(stats["std"], np.float32)}
+    return {"mean": np.asarray(stats["mean"], np.float32),
+            "std": np.asarray(stats["std"], np.float32)}
 
 
 def make_sampler(clips, text_index, text_table, h, k, n_windows, batch, seed):
@@ -380,7 +383,8 @@ def make_eval_fn(planner: Planner, cfg: Config, mesh: Mesh | None = None, batch:
         b = reactor.shape[0]
         kt, kn, ks = jax.random.split(rng, 3)
         t = jax.random.randint(kt, (b,), 0, cfg.diffusion.steps)
-        z_t = diffusion.q_sample(planner.schedule, target_n, t, jax.random.normal(kn, target_n.shape))
+        z_t = diffusion.q_sample(planner.schedule, target_n, t,
+                                 jax.random.normal(kn, target_n.shape))
         pred = planner.apply(params, z_t, hist_n, t, text, has_text)
         loss, terms = planner_loss(pred, target_n, hist_n, stats, cfg.loss, rcfg)
         fut_n = planner.sample_normalised(params, hist_n, text, has_text, ks)
@@ -439,7 +443,8 @@ def load_planner(directory, step=None, use_ema: bool = True):
 
     meta = ckpt.read_meta(directory, step)
     if meta.get("kind") != "planner":
-        raise ckpt.CheckpointError(f"{directory}: not a planner checkpoint (kind={meta.get('kind')})")
+        raise ckpt.CheckpointError(
+            f"{directory}: not a planner checkpoint (kind={meta.get('kind')})")
     if meta.get("feature_dim") != rep.FEATURE_DIM:
         raise ckpt.CheckpointError(
             f"{directory}: feature size {meta.get('feature_dim')} does not match this code's "
@@ -572,7 +577,8 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                 last = m
                 bar.set_postfix(loss=f"{m['loss']:.3f}", simple=f"{m['simple']:.3f}",
                                 foot=f"{m['foot']:.3f}", inter=f"{m['inter']:.4f}",
-                                prefix=f"{m['prefix']:.3f}", p_gt=f"{float(gt_probability(it, tc.phase_steps)):.2f}")
+                                prefix=f"{m['prefix']:.3f}",
+                                p_gt=f"{float(gt_probability(it, tc.phase_steps)):.2f}")
                 with open(metrics_path, "a") as f:
                     f.write(json.dumps({"step": it, "split": "train", "time": time.time() - t_start,
                                         **m}) + "\n")

@@ -86,7 +86,8 @@ def build_libraries(cfg: Config, scale: float = 1.0):
     train += [cmu[0]] if cmu[0] is not None else []
     held += [cmu[1]] if cmu[1] is not None else []
     if not held:
-        raise ValueError("no held-out clips for the tracker's evaluation (raise tracker.synthetic_clips)")
+        raise ValueError("no held-out clips for the tracker's evaluation "
+                         "(raise tracker.synthetic_clips)")
     names = lambda lb: list(lb.names) if lb is not None else []  # noqa: E731
     info = dict(synthetic_train=len(syn_train), synthetic_val=len(syn_val),
                 cmu_train=names(cmu[0]), cmu_heldout=names(cmu[1]))
@@ -156,7 +157,8 @@ def env_config(cfg: Config, **over):
 def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
     """The keyword arguments of ``brax.training.agents.ppo.train`` fixed by the config."""
     if (tc.batch_size * tc.num_minibatches) % tc.num_envs:
-        raise ValueError(f"tracker: batch_size*num_minibatches ({tc.batch_size}*{tc.num_minibatches})"
+        raise ValueError(f"tracker: batch_size*num_minibatches "
+                         f"({tc.batch_size}*{tc.num_minibatches})"
                          f" must be a multiple of num_envs ({tc.num_envs})")
     return dict(num_envs=tc.num_envs, episode_length=episode_length, unroll_length=tc.unroll_length,
                 batch_size=tc.batch_size, num_minibatches=tc.num_minibatches,
@@ -320,7 +322,8 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     out.mkdir(parents=True, exist_ok=True)
     (out / "libraries.json").write_text(json.dumps(info, indent=1))
     metrics_file = out / "metrics.jsonl"
-    if restore is not None and done_steps and truncate_metrics(metrics_file, done_steps) and progress:
+    if (restore is not None and done_steps and truncate_metrics(metrics_file, done_steps)
+            and progress):
         print(f"tracker: resuming at {done_steps} env steps; dropped the metrics rows logged "
               "past that checkpoint", flush=True)
     meta_base = dict(obs_size=OBS_SIZE, action_size=H.NUM_ACTUATORS,
@@ -371,7 +374,8 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
                         success=f"{row.get('eval/success', float('nan')):.2f}",
                         mpjpe=f"{row.get('eval/episode_mpjpe_mm_per_step', float('nan')):.0f}",
                         sps=f"{row.get('training/sps', 0):.0f}")
-        if step and max_seconds is not None and now - t_start + (state["epoch_s"] or 0) > max_seconds:
+        if (step and max_seconds is not None
+                and now - t_start + (state["epoch_s"] or 0) > max_seconds):
             raise _StopChunk
 
     stopped = False

@@ -63,7 +63,8 @@ def _files(path: Path):
         found = sorted(p for p in path.rglob("*") if p.suffix.lower() in MOTION_SUFFIXES
                        and p.name != "stats.npz")
         if not found:
-            raise FileNotFoundError(f"{path}: no motion files ({', '.join(sorted(MOTION_SUFFIXES))})")
+            raise FileNotFoundError(
+                f"{path}: no motion files ({', '.join(sorted(MOTION_SUFFIXES))})")
         return found
     if not path.exists():
         raise FileNotFoundError(f"{path}: no such file or folder")
@@ -123,8 +124,8 @@ def _table(out) -> str:
     per = out["per_kind"]
     if isinstance(per, dict):
         for kind, vals in per.items():
-            vals_s = ", ".join(f"{k}={_fmt(v)}" for k, v in vals.items()) if isinstance(vals, dict) \
-                else _fmt(vals)
+            vals_s = (", ".join(f"{k}={_fmt(v)}" for k, v in vals.items())
+                      if isinstance(vals, dict) else _fmt(vals))
             lines.append(f"  {kind}: {vals_s}")
     for k, v in out.items():
         if k not in ("clips", "per_kind"):
@@ -141,7 +142,8 @@ def cmd_convert(args):
                     **{k: v for k, v in kw.items() if v is not None})
     save_npz(args.out, item)
     n = item.num_frames
-    print(f"wrote {args.out}: {n} frames at 30 fps ({'two people' if hasattr(item, 'actor') else 'one person'})")
+    print(f"wrote {args.out}: {n} frames at 30 fps "
+          f"({'two people' if hasattr(item, 'actor') else 'one person'})")
     return 0
 
 

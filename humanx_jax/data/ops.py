@@ -77,7 +77,8 @@ def foot_skating(joints, fps: float = 30.0, height=(0.12, 0.06), speed: float = 
 
 
 def lowest_foot_height(joints) -> float:
-    """Lowest z of any foot joint (FOOT_JOINTS) over all frames. joints: (..., T, 22, 3) -> float."""
+    """Lowest z of any foot joint (FOOT_JOINTS) over all frames. joints: (..., T, 22, 3) ->
+    float."""
     j = np.asarray(joints)
     return float(np.min(j[..., list(FOOT_JOINTS), 2]))
 

@@ -340,7 +340,8 @@ class _Feet:
         cs = [self.toe[k] - _rot2(self.fyaw[k] - _SIGN[k] * self.splay, self.rest_toe[k])
               for k in (0, 1)]
         yaws = [self.fyaw[k] - _SIGN[k] * self.splay for k in (0, 1)]
-        yaw = math.atan2(math.sin(yaws[0]) + math.sin(yaws[1]), math.cos(yaws[0]) + math.cos(yaws[1]))
+        yaw = math.atan2(math.sin(yaws[0]) + math.sin(yaws[1]),
+                         math.cos(yaws[0]) + math.cos(yaws[1]))
         return 0.5 * (cs[0] + cs[1]), yaw
 
     @property
@@ -896,7 +897,8 @@ def _kind_handshake(sc: _Scene):
     z = 0.5 * (sa[:, 2] + sb[:, 2]) - sc.u(0.32, 0.42) * sc.sm
     P = _meet_point(sa, sb, A.arm_length(1), B.arm_length(1), z)
     amp = sc.u(0.025, 0.05) * sc.sm
-    osc = amp * np.sin(2 * np.pi * freq * (t - tc)) * _window(t, tc - 0.05, tc + 0.15, t_rel - 0.15, t_rel)
+    osc = (amp * np.sin(2 * np.pi * freq * (t - tc))
+           * _window(t, tc - 0.05, tc + 0.15, t_rel - 0.15, t_rel))
     P[:, 2] += osc
     wa_t, wb_t = _hand_pair(P, A.joints[:, 0], B.joints[:, 0], 0.05)
     wa = _window(t, ta, ta + da, t_rel, t_rel + sc.u(0.5, 0.7))
@@ -1136,7 +1138,8 @@ def _kind_push(sc: _Scene):
     steps_word = {1: "a step", 2: "two steps", 3: "a few steps"}[n_steps]
     texts = [
         "One person pushes the other, who stumbles backwards.",
-        "A person shoves the other person in the chest with both hands, and the other staggers back.",
+        "A person shoves the other person in the chest with both hands, and the other "
+        "staggers back.",
         "Someone pushes the other away; the other person loses balance and steps back.",
         f"The first person pushes the second person, who takes {steps_word} backwards.",
         f"One person walks up and pushes the other, who stumbles back {steps_word}.",
@@ -1317,7 +1320,8 @@ def _kind_dance_mirror(sc: _Scene):
     d0 = 1.0 if rng.random() < 0.5 else -1.0
     moves, y = [], 0.0
     for i in range(n):
-        d = d0 * (1 if i % 2 == 0 else -1) if rng.random() < 0.8 else -d0 * (1 if i % 2 == 0 else -1)
+        d = (d0 * (1 if i % 2 == 0 else -1) if rng.random() < 0.8
+             else -d0 * (1 if i % 2 == 0 else -1))
         y = float(np.clip(y + d * amp, -0.8, 0.8))
         poses = [rng.choice(list(_DANCE_POSES)) for _ in range(2)]
         if rng.random() < 0.3:
@@ -1564,7 +1568,8 @@ def _kind_sit_beside(sc: _Scene):
         f, l = body.chest_frame()
         for k in (0, 1):
             knee = body.joints[:, _LEG[k][1]]
-            tgt = knee + f * (0.14 * body.s) - _UP * (0.06 * body.s) - l * (_SIGN[k] * 0.03 * body.s)
+            tgt = (knee + f * (0.14 * body.s) - _UP * (0.06 * body.s)
+                   - l * (_SIGN[k] * 0.03 * body.s))
             body.set_arm(k, tgt, w, pole_local=(-0.3, 1.0, -0.3))
     _look_at_each_other(A, B)
     A.look_w = 0.3 + 0.7 * _ramp(t, t_s + 0.3 + sc.delay, t_s + sc.delay + 0.8)
@@ -1618,7 +1623,8 @@ def _kind_follow(sc: _Scene):
     osc = 0.08 * A.s * np.sin(2 * np.pi * fb * (t - tb - 0.4)) * \
         _window(t, tb + 0.3, tb + 0.5, t_beck - 0.2, t_beck)
     target = base - f * osc[:, None] + _UP * (0.5 * osc[:, None])
-    A.set_arm(1, target, _window(t, tb, tb + 0.4, t_beck, t_beck + 0.5), pole_local=(-0.3, 0.6, -1.0))
+    A.set_arm(1, target, _window(t, tb, tb + 0.4, t_beck, t_beck + 0.5),
+              pole_local=(-0.3, 0.6, -1.0))
     _look_at_each_other(A, B)
     ahead = A.joints[:, _NECK] + A.fwd * 2.0
     g = _ramp(t, t_walk, t_walk + 0.6)[:, None] * sc.u(0.6, 1.0)
@@ -1627,9 +1633,11 @@ def _kind_follow(sc: _Scene):
     B.solve_upper()
     texts = [
         "One person waves the other over and walks away, and the other follows.",
-        "A person beckons with the {hand} hand, then turns and walks off; the other person follows.",
+        "A person beckons with the {hand} hand, then turns and walks off; "
+        "the other person follows.",
         "Someone signals the other to come along and leads the way.",
-        "The first person gestures to follow and walks away, and the second person walks after them.",
+        "The first person gestures to follow and walks away, and the second person "
+        "walks after them.",
         "One person calls the other with a hand gesture and the other person follows behind.",
         "A person turns and leaves after beckoning, and the other person goes after them.",
     ]
@@ -1672,7 +1680,8 @@ def _kind_back_away(sc: _Scene):
             loc_a = np.array([0.1, 0.28, -0.38])   # arms held out from the sides
         A.set_arm(k, A.local_point(A.shoulder(k), loc_a * A.s * np.array([1, _SIGN[k], 1])), wa,
                   pole_local=(-0.4, 0.8, -0.8))
-        loc_b = np.array([sc.u(0.25, 0.35), 0.1, sc.u(-0.1, 0.05)]) * B.s * np.array([1, _SIGN[k], 1])
+        loc_b = (np.array([sc.u(0.25, 0.35), 0.1, sc.u(-0.1, 0.05)]) * B.s
+                 * np.array([1, _SIGN[k], 1]))
         B.set_arm(k, B.local_point(B.shoulder(k), loc_b), wb, pole_local=(-0.3, 0.6, -1.0))
     _look_at_each_other(A, B)
     A.solve_upper()
@@ -1730,7 +1739,8 @@ def _kind_point_and_look(sc: _Scene):
         "One person points somewhere and the other turns to look.",
         "A person points with the {hand} hand and the other person looks in that direction.",
         "Someone points at something in the distance and the other person turns round to see it.",
-        "The first person points to the side; the second person follows the gesture with their eyes.",
+        "The first person points to the side; the second person follows the gesture "
+        "with their eyes.",
         "One person shows the other something by pointing, and the other looks over there.",
         "A person raises an arm to point, and the other person turns the head to look.",
     ]

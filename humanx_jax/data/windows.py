@@ -156,7 +156,8 @@ class DatasetArrays:
         want = {split} if isinstance(split, str) else set(split)
         bad = want - set(SPLITS) - set(self.splits)
         if bad:
-            raise ValueError(f"unknown split(s) {sorted(bad)}; clips have {sorted(set(self.splits))}")
+            raise ValueError(f"unknown split(s) {sorted(bad)}; "
+                             f"clips have {sorted(set(self.splits))}")
         return np.array([i for i, s in enumerate(self.splits) if s in want], np.int64)
 
 

@@ -320,7 +320,8 @@ class LiveLoop:
         age = None if sample is None else now - sample.arrival
         s = {
             "frame_ms_p50": _pct(self._work, 50), "frame_ms_p99": _pct(self._work, 99),
-            "interval_ms_p50": _pct(self._interval, 50), "interval_ms_p99": _pct(self._interval, 99),
+            "interval_ms_p50": _pct(self._interval, 50),
+            "interval_ms_p99": _pct(self._interval, 99),
             "latency_ms_p50": _pct(self._latency, 50), "latency_ms_p99": _pct(self._latency, 99),
             "plan_latency_ms_p50": _pct(self._plan_latency, 50),
             "plan_ms_last": self._plan_ms[-1] if self._plan_ms else None,

@@ -141,7 +141,7 @@ class PhysicsStepper:
         """Compile the step (one throw-away frame) so the first live frame is not late."""
         pose = np.asarray(S.standing_pose(), np.float32)
         self.reset(pose)
-        self.step(pose, pose + np.array([1.2, 0.0, 0.0], np.float32))
+        self.step(pose, pose + np.array([S.WARMUP_DISTANCE, 0.0, 0.0], np.float32))
         self.state, self.events, self.frames = None, 0, 0
 
 

@@ -170,7 +170,8 @@ def _number_array(value, what: str, n: int, width: int | None, names: tuple[str,
             out[i] = _as_float(v)
         else:
             if not (isinstance(v, list) and len(v) == width):
-                raise ProtocolError("schema", f"{what}[{i}] must be a list of {width} numbers or null")
+                raise ProtocolError("schema",
+                                    f"{what}[{i}] must be a list of {width} numbers or null")
             for j, x in enumerate(v):
                 if x is None:
                     out[i, j] = np.nan
@@ -225,7 +226,8 @@ def parse_prompt(msg: dict) -> str | None:
     if not isinstance(text, str):
         raise ProtocolError("schema", "prompt.text must be a string or null")
     if len(text) > MAX_PROMPT_CHARS:
-        raise ProtocolError("schema", f"prompt.text is {len(text)} characters; limit {MAX_PROMPT_CHARS}")
+        raise ProtocolError("schema", f"prompt.text is {len(text)} characters; "
+                                      f"limit {MAX_PROMPT_CHARS}")
     return text.strip() or None
 
 
@@ -253,7 +255,8 @@ def error_message(code: str, message: str) -> str:
 
 def hello_message() -> dict:
     return {"type": "hello", "protocol": PROTOCOL_VERSION, "fps": FPS,
-            "joint_names": list(JOINT_NAMES), "layouts": {k: list(v.names) for k, v in LAYOUTS.items()},
+            "joint_names": list(JOINT_NAMES),
+            "layouts": {k: list(v.names) for k, v in LAYOUTS.items()},
             "up": list(UP_AXES), "max_message_bytes": MAX_MESSAGE_BYTES}
 
 
@@ -315,7 +318,8 @@ class ActorCompleter:
         self.neck_off: np.ndarray | None = None  # last good neck - pelvis (world)
 
     def complete(self, joints: np.ndarray, confidence: np.ndarray) -> np.ndarray | None:
-        """joints (22, 3) with NaN rows where missing, confidence (22,) -> (22, 3) float32 or None."""
+        """joints (22, 3) with NaN rows where missing, confidence (22,) -> (22, 3) float32 or
+        None."""
         j = np.asarray(joints, np.float64).copy()
         ok = (np.asarray(confidence) > 0.0) & np.isfinite(j).all(axis=1)
         yaw = _yaw_of(j, ok)

@@ -180,7 +180,8 @@ class LiveServer:
                 raise ProtocolError("out_of_order", f"actor.t={msg['t']} is older than the last "
                                                     "accepted frame; dropped")
             if result == "duplicate":
-                raise ProtocolError("duplicate", f"actor.t={msg['t']} was already received; dropped")
+                raise ProtocolError("duplicate",
+                                    f"actor.t={msg['t']} was already received; dropped")
             if result == "unusable":
                 raise ProtocolError("unusable", "actor frame has no usable joints (pelvis or "
                                                 "both hips needed before the first good frame)")

@@ -49,7 +49,8 @@ class FileSource:
             self.t0 = now
         n = int((now - self.t0) * self.fps + 1e-6)
         self.stats["received"] = n + 1
-        return ActorSample(self.joints[n % len(self.joints)], self.t0 + n / self.fps, n, n / self.fps)
+        return ActorSample(self.joints[n % len(self.joints)], self.t0 + n / self.fps, n,
+                           n / self.fps)
 
     def describe(self) -> str:
         return f"{self.name} ({len(self.joints)} frames at {self.fps:g} fps, looping)"

@@ -92,5 +92,6 @@ def bench_planner(args):
               f"{'p90 ms':>8} {'frames/s':>10}  device")
         for r in rows:
             print(f"{r['config']:8} {r['batch']:6d} {r['dtype']:9} {r['compile_s']:9.1f} "
-                  f"{r['median_ms']:10.2f} {r['p90_ms']:8.2f} {r['frames_per_s']:10.0f}  {r['device']}")
+                  f"{r['median_ms']:10.2f} {r['p90_ms']:8.2f} {r['frames_per_s']:10.0f}  "
+                  f"{r['device']}")
     return 0

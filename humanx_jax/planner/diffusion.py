@@ -26,7 +26,8 @@ class Schedule(NamedTuple):
 
 
 def make_schedule(steps: int, kind: str = "cosine") -> Schedule:
-    """Noise schedule for ``steps`` diffusion steps (``cosine`` as Nichol & Dhariwal, or ``linear``)."""
+    """Noise schedule for ``steps`` diffusion steps (``cosine`` as Nichol & Dhariwal, or
+    ``linear``)."""
     if steps < 1:
         raise ValueError(f"diffusion steps must be >= 1, got {steps}")
     if kind == "cosine":

@@ -1,4 +1,5 @@
-"""The planner's training objective (paper eq. L = L_simple + 0.2 L_foot + 0.5 L_inter + 0.1 L_prefix).
+"""The planner's training objective
+(paper eq. L = L_simple + 0.2 L_foot + 0.5 L_inter + 0.1 L_prefix).
 
 All auxiliary terms are computed in physical units from denormalised features:
 

@@ -65,7 +65,8 @@ class OnlinePlanner:
         reactor_rot (k, 22, 4)) as NumPy arrays.
         """
         if len(self.actor) < self.h:
-            raise RuntimeError(f"need {self.h} actor frames before planning, have {len(self.actor)}")
+            raise RuntimeError(f"need {self.h} actor frames before planning, "
+                               f"have {len(self.actor)}")
         a = np.stack(self.actor[-self.h:])[None]
         r = np.stack(self.reactor[-self.h:])[None]
         emb = self.embed(prompt)
