@@ -119,6 +119,26 @@ def test_tracking_metrics_known_answers():
     assert "iv_cm3" not in m                                          # no actor present
 
 
+def test_evaluation_sets_include_the_absent_actor_set(tmp_path):
+    from envs import motion_lib as ML
+    from eval.tracking import evaluation_sets
+    from humanx_jax.config import load_config
+
+    cfg = load_config("default", ["tracker.synthetic_clips=120", f"tracker.cmu_dir={tmp_path}/none",
+                                  f"data.cache_dir={tmp_path}"])
+    sets = evaluation_sets(cfg, 1.0, test_clips=3)
+    assert "cmu_heldout" not in sets                                 # no CMU folder
+    lib, opts = sets["synthetic_test"]
+    absent, aopts = sets["synthetic_test_absent"]
+    assert opts == {} and aopts == {}
+    # the same reactor clips, frame for frame, with no actor: the absent stand-in everywhere
+    np.testing.assert_array_equal(np.asarray(absent.lengths), np.asarray(lib.lengths))
+    np.testing.assert_allclose(np.asarray(absent.joints), np.asarray(lib.joints), atol=1e-5)
+    assert not np.any(np.asarray(absent.present)) and np.all(np.asarray(lib.present))
+    far = np.linalg.norm(np.asarray(absent.actor)[:, 0, :2], axis=-1)
+    assert np.allclose(far, ML.ABSENT_DISTANCE, atol=1e-3)
+
+
 def test_tracking_metrics_interpenetration_with_actor():
     from eval.tracking import tracking_metrics
     from humanx_jax.skeleton import standing_pose
