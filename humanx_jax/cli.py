@@ -120,6 +120,19 @@ def build_parser() -> argparse.ArgumentParser:
                    help="stop (with a checkpoint) after this wall time; for chunked runs")
     p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
     p.set_defaults(func=_lazy("train.planner:cmd_train_planner"))
+    p = tsub.add_parser("distill", help="distil a planner checkpoint into a one/few-step "
+                        "sampler (progressive distillation, guidance folded in)")
+    _config_args(p)
+    p.set_defaults(config="default-onestep")
+    p.add_argument("--teacher", required=True, help="planner checkpoint folder (the teacher)")
+    p.add_argument("--out", required=True, help="run folder (checkpoints/ is a planner checkpoint)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="iterations over all halving stages (default: the config's distill.steps)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--max-seconds", type=float, default=None,
+                   help="stop (with a checkpoint) after this wall time; for chunked runs")
+    p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
+    p.set_defaults(func=_lazy("train.distill:cmd_train_distill"))
     p = tsub.add_parser("evaluator",
                         help="contrastive text-motion evaluator (for FID, R-precision)")
     p.add_argument("--out", default="runs/evaluator", help="output folder (Orbax checkpoint)")
