@@ -212,6 +212,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
                    help="physics: frames between plans (default 10)")
+    p.add_argument("--calibration", default="auto",
+                   help="floor and up of the capture: auto (estimated from it, default), off, "
+                        "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
     # humanx serve
@@ -233,6 +236,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="reactor from the MJX tracker (default: on when a tracker is present)")
     p.add_argument("--no-physics", dest="physics", action="store_false")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
+    p.add_argument("--calibration", default="auto",
+                   help="floor and up of the actor frames: auto (estimated from the stream, "
+                        "default), off, UX,UY,UZ,FLOOR or a JSON file (PROTOCOL.md)")
     p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
     # humanx demo
