@@ -140,6 +140,20 @@ def save_npz(path, item: Motion | Interaction) -> Path:
     return atomic_write(path, _write)
 
 
+def _read_text(path: Path, data) -> tuple[str, ...]:
+    """The ``text`` entry: one string (a 0-d array, as ``np.savez(..., text="...")`` writes it)
+    or a list of strings -> tuple of str."""
+    try:
+        t = np.asarray(data["text"])
+    except ValueError as e:  # an object array, unreadable without pickle
+        raise MotionFormatError(f"{path}: 'text' must be a string or strings ({e})") from e
+    if t.size == 0:
+        return ()
+    if t.dtype.kind not in "US":
+        raise MotionFormatError(f"{path}: 'text' must be a string or strings, got dtype {t.dtype}")
+    return tuple(str(x) for x in np.atleast_1d(t).reshape(-1))
+
+
 def load_npz(path) -> Motion | Interaction:
     """Read the project's npz format: a Motion (``joints``) or an Interaction (``actor_joints``)."""
     path = Path(path)
@@ -149,7 +163,7 @@ def load_npz(path) -> Motion | Interaction:
         raise MotionFormatError(f"{path}: not a readable .npz file ({e})") from e
     keys = set(data.files)
     fps = float(data["fps"]) if "fps" in keys else 30.0
-    text = tuple(str(t) for t in data["text"]) if "text" in keys else ()
+    text = _read_text(path, data) if "text" in keys else ()
     name = str(data["name"]) if "name" in keys else path.stem
 
     def person(prefix: str) -> Motion:

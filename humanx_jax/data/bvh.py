@@ -558,6 +558,19 @@ def _snap_fps(fps: float) -> float:
 # The loader
 # ---------------------------------------------------------------------------------------------
 
+def _with_line(e: MotionFormatError, bvh: BVHFile) -> MotionFormatError:
+    """``e`` with the line of its frame appended (same type and attributes)."""
+    f = getattr(e, "frame", None)
+    if f is None or not 0 <= f < len(bvh.lines):
+        return e
+    msg = f"{e} [frame {f} is line {int(bvh.lines[f])}]"
+    if isinstance(e, ops.DiscontinuityError):
+        return ops.DiscontinuityError(msg, e.frame, e.distance)
+    err = MotionFormatError(msg)
+    err.frame = f
+    return err
+
+
 def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = None,
              unit: float | None = None, name: str | None = None, mirror: bool | None = None,
              max_gap: int = 5) -> Motion:
@@ -570,7 +583,14 @@ def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = No
     CMU unit, otherwise the unit among m/cm/mm/CMU giving the most human height). name: the
     Motion's name (default the file stem). mirror: mirror left/right after conversion (default
     auto, when the L_* joints are found on the body's right). max_gap: longest run of NaN frames
-    filled by interpolation.
+    filled by interpolation, and of frames rebuilt after a jump.
+
+    Leading and trailing frames with a NaN are trimmed, with a warning. Then, in metres at the
+    file's own rate, every step is checked against the physical bound
+    (:func:`humanx_jax.data.ops.repair_discontinuities`): a bind or origin frame at either end
+    is trimmed, a short excursion interpolated (both with a
+    :class:`~humanx_jax.data.ops.FrameRepairWarning` naming the file and the frames), a long
+    jump is a :class:`~humanx_jax.data.ops.DiscontinuityError` naming the frame and its line.
 
     Raises MotionFormatError naming the file (and line/frame) for malformed input or an unknown
     rig. Returns Motion(joints, fps=30, rotations=None, name=...).
@@ -585,17 +605,25 @@ def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = No
 
     needed = sorted({n for e in jmap.values() for n in _map_names(e)})
     raw = map_joints(skel, bvh_forward_kinematics(skel, bvh.values, needed), jmap)  # (N, 22, 3)
+    n_src = raw.shape[0]
+    start, events = 0, []
     if not np.isfinite(raw).all():
-        try:
-            raw, _ = ops.fill_nan_gaps(raw, max_gap=max_gap, name=path)
-        except MotionFormatError as e:
-            f = getattr(e, "frame", None)
-            if f is None:
-                raise
-            err = MotionFormatError(f"{e} [frame {f} is line {int(bvh.lines[f])}]")
-            err.frame = f
-            raise err from None
-        raw = raw.astype(np.float64)
+        # Leading/trailing frames without every joint are trimmed; interior gaps are filled.
+        start, stop = ops.complete_range(raw)
+        if stop == 0:
+            raise MotionFormatError(f"{path}: no frame has every mapped joint (all {n_src} "
+                                    "frames have a NaN)")
+        if start > 0:
+            events.append({"kind": "missing", "action": "trimmed", "frames": [0, start - 1]})
+        if stop < n_src:
+            events.append({"kind": "missing", "action": "trimmed", "frames": [stop, n_src - 1]})
+        raw = raw[start:stop]
+        if not np.isfinite(raw).all():
+            try:
+                raw, _ = ops.fill_nan_gaps(raw, max_gap=max_gap, name=path, first_frame=start)
+            except MotionFormatError as e:
+                raise _with_line(e, bvh) from None
+            raw = raw.astype(np.float64)
 
     up_axis = (up or detect_up(raw)).lower()
     if up_axis not in _UP_TO_Z:
@@ -607,6 +635,16 @@ def load_bvh(path, fps: float | None = None, joint_map=None, up: str | None = No
         except ValueError as e:
             raise MotionFormatError(f"{path}: {e}; pass unit=") from None
     joints = joints * float(unit)
+    # The physical bound, in metres at the file's own rate, before resampling.
+    try:
+        rep = ops.repair_discontinuities(joints, src_fps, max_gap, path, first_frame=start)
+    except ops.DiscontinuityError as e:
+        raise _with_line(e, bvh) from None
+    joints = rep.joints[rep.start:rep.stop].astype(np.float64)
+    events = sorted(events + list(rep.events), key=lambda e: e["frames"][0])
+    if events:
+        warnings.warn(ops.FrameRepairWarning(f"{path}: {ops.describe_events(events)}", path,
+                                             events), stacklevel=2)
     if mirror is None:
         mirror = left_is_left(joints) < 0.0
     if mirror:

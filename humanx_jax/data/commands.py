@@ -77,32 +77,100 @@ def _fmt(v):
     return str(v)
 
 
-def cmd_check(args):
+def load_with_repairs(path, **kw):
+    """``load_any(path, **kw)`` and what the loader repaired on the way.
+
+    -> (item or None, report): report has ``discontinuities`` (list of dicts: ``source``,
+    ``frame`` (first frame after the jump, the file's own numbering at its own ``fps``),
+    ``distance_m``, ``bound_m``, ``fps``, ``action`` ("trimmed", "interpolated" or "error"),
+    ``frames`` [first, last] handled), ``trimmed_missing`` (frames without the person that were
+    trimmed: ``source``, ``frames``) and, when the load failed on a discontinuity, ``error``
+    (the message; item is None). Other warnings are passed on; other errors propagate.
+    """
+    import warnings
+
+    from humanx_jax.data import ops
     from humanx_jax.data.loaders import load_any
 
+    report = {"discontinuities": [], "trimmed_missing": []}
+    item = None
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            item = load_any(path, **kw)
+        except ops.DiscontinuityError as e:
+            report["error"] = str(e)
+            report["discontinuities"].append({
+                "source": str(path), "frame": e.frame, "distance_m": round(e.distance, 4),
+                "action": "error"})
+    for w in caught:
+        if isinstance(w.message, ops.FrameRepairWarning):
+            for ev in w.message.events:
+                if ev["kind"] == "discontinuity":
+                    report["discontinuities"].append(
+                        {"source": w.message.source,
+                         **{k: v for k, v in ev.items() if k != "kind"}})
+                elif ev["kind"] == "missing":
+                    report["trimmed_missing"].append({"source": w.message.source,
+                                                      "frames": ev["frames"]})
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return item, report
+
+
+def _discontinuity_line(d: dict) -> str:
+    line = f"frame {d['frame']}: {d['distance_m']:.3g} m"
+    if "bound_m" in d:
+        line += f" (bound {d['bound_m']:.3g} m per frame at {d['fps']:g} fps)"
+    if d["action"] != "error":
+        a, b = d["frames"]
+        line += f" -> {d['action']} " + (f"frame {a}" if a == b else f"frames {a}..{b}")
+    else:
+        line += " -> not loaded"
+    return f"{line}  [{d['source']}]"
+
+
+def cmd_check(args):
     root = Path(args.path)
     if (root / "index.json").exists():
         return _check_synth_folder(root, args)
     rows = []
     kw = {"clip": args.clip} if getattr(args, "clip", None) else {}
     for f in _files(root):
-        item = load_any(f, format=args.format, fps=args.fps, **kw)
-        rows.append({"file": str(f), **check_item(item)})
+        item, report = load_with_repairs(f, format=args.format, fps=args.fps, **kw)
+        row = {"file": str(f)}
+        if item is not None:
+            row.update(check_item(item))
+        row.update(report)
+        rows.append(row)
+    failed = [r for r in rows if "error" in r]
     if args.json:
         print(json.dumps(rows, indent=1))
-        return 0
+        return 1 if failed else 0
     for r in rows:
         print(r["file"])
         for k, v in r.items():
-            if k in ("file", "name"):
+            if k in ("file", "name", "discontinuities", "trimmed_missing"):
                 continue
             if isinstance(v, dict):
                 print(f"  {k}: " + ", ".join(f"{kk}={_fmt(vv)}" for kk, vv in v.items()))
             else:
                 print(f"  {k}: {_fmt(v)}")
-    worst = max(r["roundtrip_error_m"] for r in rows)
-    print(f"{len(rows)} file(s); worst round-trip error {worst:.2e} m")
-    return 0
+        print(f"  discontinuities: {len(r['discontinuities']) or 'none'}")
+        for d in r["discontinuities"]:
+            print(f"    {_discontinuity_line(d)}")
+        for m in r["trimmed_missing"]:
+            a, b = m["frames"]
+            print(f"  trimmed (no person): frames {a}..{b}  [{m['source']}]")
+    done = [r["roundtrip_error_m"] for r in rows if "roundtrip_error_m" in r]
+    n_disc = sum(len(r["discontinuities"]) for r in rows)
+    summary = f"{len(rows)} file(s); {n_disc} discontinuit{'y' if n_disc == 1 else 'ies'}"
+    if done:
+        summary += f"; worst round-trip error {max(done):.2e} m"
+    if failed:
+        summary += f"; {len(failed)} not loadable (a discontinuity that cannot be repaired)"
+    print(summary)
+    return 1 if failed else 0
 
 
 def _check_synth_folder(root: Path, args):

@@ -97,7 +97,9 @@ def read_interhuman_person(path, fps: float | None = None, sixd_layout: str = "c
 
     path: ``.../person{1,2}/<id>.npy`` of shape (T, 492). fps: source frame rate (default 30).
     sixd_layout: "columns" (default, the project's 6D) or "rows" (see the module docstring).
-    -> Motion with joints (T, 22, 3) and rotations (T, 22, 4) (root derived from the hips).
+    -> Motion with joints (T, 22, 3) and rotations (T, 22, 4) (root derived from the hips);
+    leading/trailing frames with a missing value are NaN (``loaders.finish_single`` /
+    ``finish_pair`` trim them), interior gaps are filled (``loaders.finite_joints``).
     """
     path = Path(path)
     if sixd_layout not in ("columns", "rows"):
@@ -130,7 +132,7 @@ def load_interhuman_person(path, fps: float | None = None, align_floor: bool = T
     the first frames to z = 0 (:func:`humanx_jax.data.ops.align_floor`).
     """
     m = read_interhuman_person(path, fps=fps, sixd_layout=sixd_layout, max_gap=max_gap, name=name)
-    return loaders.finish_single(m, align_floor=align_floor)
+    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interhuman_clip(root, clip_id, swap: bool = False, fps: float | None = None,
@@ -156,7 +158,9 @@ def load_interhuman_clip(root, clip_id, swap: bool = False, fps: float | None = 
             f"{base / 'person2' / (clip_id + '.npy')} has {people[1].num_frames}")
     text = loaders.read_lines(root / "annots" / f"{clip_id}.txt")
     return loaders.finish_pair(people[0], people[1], actor_is_first=not swap, text=text,
-                               name=clip_id, align_floor=align_floor)
+                               name=clip_id, align_floor=align_floor, max_gap=max_gap,
+                               sources=[base / p / f"{clip_id}.npy"
+                                        for p in ("person1", "person2")])
 
 
 def _ids(path: Path) -> list[str]:

@@ -328,7 +328,7 @@ def load_interx_skeleton_person(path, fps: float | None = None, layout: str = "o
     """One Inter-X skeleton file as a project Motion (30 fps, on the floor)."""
     m = read_interx_skeleton_person(path, fps=fps, layout=layout, unit=unit, max_gap=max_gap,
                                     name=name)
-    return loaders.finish_single(m, align_floor=align_floor)
+    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interx_skeleton(root, clip: str, order=None, texts=None, fps: float | None = None,
@@ -348,7 +348,9 @@ def load_interx_skeleton(root, clip: str, order=None, texts=None, fps: float | N
                                           layout=layout, unit=unit, max_gap=max_gap,
                                           name=f"{clip}/{p}") for p in PEOPLE]
     return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
-                               text=_texts(texts, clip, root), name=clip, align_floor=align_floor)
+                               text=_texts(texts, clip, root), name=clip, align_floor=align_floor,
+                               max_gap=max_gap,
+                               sources=[root / "skeletons" / clip / f"{p}.npy" for p in PEOPLE])
 
 
 # --------------------------------------------------------------------------------------------
@@ -429,7 +431,9 @@ def load_interx_h5(h5_path, clip: str, texts=None, order=None, fps: float | None
     people = [_h5_person(data, s, h5_path, clip, src_fps, max_gap, f"{clip}/{p}")
               for s, p in enumerate(PEOPLE)]
     return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, None),
-                               text=_texts(texts, clip, None), name=clip, align_floor=align_floor)
+                               text=_texts(texts, clip, None), name=clip, align_floor=align_floor,
+                               max_gap=max_gap,
+                               sources=[f"{h5_path}[{clip}] {p}" for p in PEOPLE])
 
 
 # --------------------------------------------------------------------------------------------
@@ -570,7 +574,7 @@ def load_interx_smplx_person(path, smplx_model=None, fps: float | None = None,
     """One Inter-X ``P{1,2}.npz`` as a project Motion (30 fps, on the floor)."""
     m = read_interx_smplx_person(path, smplx_model, fps=fps, gender=gender, max_gap=max_gap,
                                  name=name)
-    return loaders.finish_single(m, align_floor=align_floor)
+    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interx_smplx(root, clip: str, smplx_model=None, order=None, texts=None,
@@ -588,7 +592,9 @@ def load_interx_smplx(root, clip: str, smplx_model=None, order=None, texts=None,
                                        gender=gender, max_gap=max_gap, name=f"{clip}/{p}")
               for p in PEOPLE]
     return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
-                               text=_texts(texts, clip, root), name=clip, align_floor=align_floor)
+                               text=_texts(texts, clip, root), name=clip, align_floor=align_floor,
+                               max_gap=max_gap,
+                               sources=[root / "motions" / clip / f"{p}.npz" for p in PEOPLE])
 
 
 def load_interx_clip(root, clip: str, source: str = "skeleton", **kw) -> Interaction:

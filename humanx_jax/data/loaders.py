@@ -26,6 +26,18 @@ Every loader validates its input and raises :class:`~humanx_jax.motion.MotionFor
 naming the file (and the frame where one applies) for a wrong shape, missing keys, or NaN
 gaps too long to fill; short NaN gaps are filled by linear interpolation with a warning
 (:func:`humanx_jax.data.ops.fill_nan_gaps`).
+
+Broken frames. Leading and trailing frames without the person (a joint missing: NaN or inf)
+are trimmed with a warning and never refuse the rest; only interior gaps are limited to
+``max_gap`` frames. Then, at the source frame rate and before resampling, every step is checked
+against one physical bound, :data:`humanx_jax.data.ops.MAX_FRAME_DISPLACEMENT` (0.5 m of body
+displacement, the median over the 22 joints, per 30 fps frame; scaled to the source rate):
+leading/trailing outlier frames (a bind frame, an origin frame; at most
+:data:`~humanx_jax.data.ops.MAX_EDGE_OUTLIER_SECONDS`) are trimmed, an interior excursion of at
+most ``max_gap`` frames that comes back is interpolated, each with a
+:class:`~humanx_jax.data.ops.FrameRepairWarning` naming the file and the frames; any other jump
+is a :class:`~humanx_jax.data.ops.DiscontinuityError` (a MotionFormatError) naming the frame.
+The two people of a clip are cut to the same frames. ``humanx data check`` lists what was found.
 """
 
 from __future__ import annotations
@@ -54,11 +66,15 @@ _FORMAT_ALIASES = {
 # --------------------------------------------------------------------------------------------
 
 def finite_joints(joints, name: str, max_gap: int = 5) -> np.ndarray:
-    """Joint positions with short NaN/inf gaps filled; long gaps are an error.
+    """Joint positions with short interior NaN/inf gaps filled; long interior gaps are an error.
 
     joints: (T, 22, 3). name: the file, for messages. Infinite values count as missing.
-    Calls :func:`humanx_jax.data.ops.fill_nan_gaps` (which warns about what it filled and
-    raises MotionFormatError naming ``name`` and the first bad frame). -> (T, 22, 3) float32.
+    Leading and trailing frames with any joint missing (the person not yet, or no longer, in
+    view) are left as NaN, whole frames, for :func:`finish_single` / :func:`finish_pair` to trim
+    (with a warning); they never refuse the rest. Between the first and the last complete frame,
+    :func:`humanx_jax.data.ops.fill_nan_gaps` fills gaps of at most ``max_gap`` frames (with a
+    warning) and raises MotionFormatError naming ``name`` and the first frame of a longer one.
+    Raises MotionFormatError when no frame has every joint. -> (T, 22, 3) float32.
     """
     j = np.array(joints, dtype=np.float32)
     j[~np.isfinite(j)] = np.nan
@@ -66,18 +82,27 @@ def finite_joints(joints, name: str, max_gap: int = 5) -> np.ndarray:
         return j
     from humanx_jax.data import ops
 
-    filled, _ = ops.fill_nan_gaps(j, max_gap=max_gap, name=str(name))
-    return np.asarray(filled, np.float32)
+    start, stop = ops.complete_range(j)
+    if stop == 0:
+        raise MotionFormatError(f"{name}: no frame has all {j.shape[1]} body joints (every "
+                                f"one of the {len(j)} frames has a missing joint)")
+    j[:start] = np.nan
+    j[stop:] = np.nan
+    if np.isnan(j[start:stop]).any():
+        filled, _ = ops.fill_nan_gaps(j[start:stop], max_gap=max_gap, name=str(name),
+                                      first_frame=start)
+        j[start:stop] = filled
+    return j
 
 
 def finite_rows(x, name: str, what: str = "values", max_gap: int = 5) -> np.ndarray:
     """Per-frame parameters (rotations in 6D or axis-angle, translations) with NaN gaps filled.
 
     x: (T, ...) array, one row per frame. The same rule as :func:`finite_joints`: a frame with
-    any missing value is linearly interpolated from its neighbours across gaps of at most
-    ``max_gap`` frames (with a warning); a longer gap, or a gap touching the first or last
-    frame that is longer than ``max_gap`` (those are held from the nearest valid frame),
-    raises MotionFormatError naming ``name``, ``what`` and the first bad frame.
+    any missing value between the first and the last complete row is linearly interpolated from
+    its neighbours across gaps of at most ``max_gap`` frames (with a warning); a longer gap
+    raises MotionFormatError naming ``name``, ``what`` and the first bad frame. Leading and
+    trailing incomplete rows are left NaN (whole rows), for the finishing step to trim.
     -> (T, ...) float32.
     """
     a = np.array(x, dtype=np.float64)
@@ -88,19 +113,27 @@ def finite_rows(x, name: str, what: str = "values", max_gap: int = 5) -> np.ndar
         return a.astype(np.float32)
     if bad.all():
         raise MotionFormatError(f"{name}: {what} are NaN in every frame (from frame 0)")
-    # Runs of bad frames: [start, stop).
-    edges = np.diff(np.concatenate([[0], bad.astype(np.int8), [0]]))
+    good = np.flatnonzero(~bad)
+    first, last = int(good[0]), int(good[-1])
+    flat[bad] = np.nan
+    inner = bad.copy()
+    inner[:first] = False
+    inner[last + 1:] = False
+    if not inner.any():
+        return flat.reshape(a.shape).astype(np.float32)
+    # Runs of bad frames inside: [start, stop).
+    edges = np.diff(np.concatenate([[0], inner.astype(np.int8), [0]]))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     for s, e in zip(starts, stops):
         if e - s > max_gap:
             raise MotionFormatError(
                 f"{name}: {what} missing (NaN) for {e - s} frames from frame {s} "
                 f"(at most {max_gap} can be filled)")
-    good = np.flatnonzero(~bad)
     frames = np.arange(t)
-    # np.interp holds the end values beyond the first/last valid frame.
-    flat = np.stack([np.interp(frames, good, flat[good, c]) for c in range(flat.shape[1])], 1)
-    warnings.warn(f"{name}: filled {int(bad.sum())} frame(s) of missing {what} "
+    span = slice(first, last + 1)
+    flat[span] = np.stack([np.interp(frames[span], good, flat[good, c])
+                           for c in range(flat.shape[1])], 1)
+    warnings.warn(f"{name}: filled {int(inner.sum())} frame(s) of missing {what} "
                   f"(first at frame {int(starts[0])}) by interpolation", stacklevel=2)
     return flat.reshape(a.shape).astype(np.float32)
 
@@ -189,16 +222,111 @@ def align_floor_pair(actor: Motion, reactor: Motion) -> tuple[Motion, Motion]:
     return shift_z(actor, dz), shift_z(reactor, dz)
 
 
+def _interpolate_quats(q: np.ndarray, replaced: np.ndarray) -> np.ndarray:
+    """Rotations of the ``replaced`` frames rebuilt from the frames around each run (normalised
+    linear interpolation on one hemisphere). q: (T, J, 4); replaced: (T,) bool, runs never at
+    the first or last frame. -> (T, J, 4) float32."""
+    from humanx_jax.data import ops
+
+    q = np.array(q, np.float64)
+    for a, b in zip(*ops._runs(replaced)):
+        q0, q1 = q[a - 1], q[b].copy()
+        q1[np.sum(q0 * q1, axis=-1) < 0] *= -1.0
+        w = (np.arange(a, b) - (a - 1)) / (b - a + 1.0)
+        m = q0[None] + w[:, None, None] * (q1 - q0)[None]
+        q[a:b] = m / np.maximum(np.linalg.norm(m, axis=-1, keepdims=True), 1e-12)
+    return q.astype(np.float32)
+
+
+def clean_frames(motion: Motion, max_gap: int = 5, source: str = ""):
+    """Where a person is in the clip, with jumps faster than the physical bound handled.
+
+    motion: at its source frame rate (before resampling), joints (T, 22, 3) and rotations
+    (T, 22, 4) or None, finite between the first and last complete frame (as
+    :func:`finite_joints` leaves them). Leading and trailing frames with a missing joint or
+    rotation are to be trimmed; :func:`humanx_jax.data.ops.repair_discontinuities` trims
+    leading/trailing outlier frames, interpolates short excursions (rotations too) and raises
+    :class:`~humanx_jax.data.ops.DiscontinuityError` for a long jump. source: the file, for
+    messages (default the motion's name). Warns nothing.
+    -> (motion with the excursions interpolated, full length; start; stop; events): keep
+    frames ``[start, stop)``; events as :class:`~humanx_jax.data.ops.FrameRepairWarning`'s.
+    """
+    from humanx_jax.data import ops
+
+    label = source or motion.name or "motion"
+    t = motion.num_frames
+    start, stop = ops.complete_range(motion.joints, motion.rotations)
+    if stop == 0:
+        raise MotionFormatError(f"{label}: no frame has every body joint (all {t} frames have "
+                                "a missing joint or rotation)")
+    events = []
+    if start > 0:
+        events.append({"kind": "missing", "action": "trimmed", "frames": [0, start - 1]})
+    if stop < t:
+        events.append({"kind": "missing", "action": "trimmed", "frames": [stop, t - 1]})
+    rep = ops.repair_discontinuities(motion.joints[start:stop], motion.fps, max_gap, label,
+                                     first_frame=start)
+    joints = np.array(motion.joints, np.float32)
+    joints[start:stop] = rep.joints
+    rot = motion.rotations
+    if rot is not None and rep.replaced.any():
+        rot = np.array(rot, np.float32)
+        rot[start:stop] = _interpolate_quats(rot[start:stop], rep.replaced)
+    out = dataclasses.replace(motion, joints=joints, rotations=rot)
+    events = sorted(events + list(rep.events), key=lambda e: e["frames"][0])
+    return out, start + rep.start, start + rep.stop, tuple(events)
+
+
+def _warn_repairs(source: str, events, stacklevel: int = 3) -> None:
+    from humanx_jax.data import ops
+
+    if events:
+        warnings.warn(ops.FrameRepairWarning(f"{source}: {ops.describe_events(events)}",
+                                             source, events), stacklevel=stacklevel)
+
+
+def keep_frames(people, max_gap: int = 5, sources=()) -> list[Motion]:
+    """The frames where every person is present and moves within the physical bound.
+
+    people: Motions over the same frames at their source rate (one, or a clip's two). Each is
+    cleaned by :func:`clean_frames`; all are cut to the frames every one keeps, so a two-person
+    clip stays in step. One :class:`~humanx_jax.data.ops.FrameRepairWarning` per person that
+    lost or had rebuilt frames, naming ``sources`` (the files; default the motions' names) and
+    the frames. Raises MotionFormatError when no frame is left. -> the people, trimmed.
+    """
+    sources = list(sources) or [m.name or f"person {i + 1}" for i, m in enumerate(people)]
+    done = [clean_frames(m, max_gap, src) for m, src in zip(people, sources)]
+    start = max(d[1] for d in done)
+    stop = min(d[2] for d in done)
+    if stop <= start:
+        raise MotionFormatError(
+            f"{' and '.join(sources)}: no frame left where "
+            f"{'both people are' if len(people) > 1 else 'the person is'} present "
+            f"({', '.join(f'frames {d[1]}..{d[2] - 1}' for d in done)})")
+    out = []
+    for (m, a, b, events), src in zip(done, sources):
+        events = list(events)
+        if start > a or stop < b:
+            events.append({"kind": "partner", "action": "trimmed",
+                           "frames": [start, stop - 1]})
+        _warn_repairs(src, events)
+        out.append(m.slice(start, stop))
+    return out
+
+
 def finish_pair(first: Motion, second: Motion, *, actor_is_first: bool, text=(), name: str = "",
-                align_floor: bool = True) -> Interaction:
-    """Resample both people to 30 fps, put them on one floor and assign the roles.
+                align_floor: bool = True, max_gap: int = 5, sources=()) -> Interaction:
+    """Trim and repair (:func:`keep_frames`), resample both people to 30 fps, put them on one
+    floor and assign the roles.
 
     first, second: the clip's two people in file order (e.g. person1/person2 or P1/P2), same
-    frame count and fps. -> Interaction(actor, reactor) with ``text`` on it and on both people.
+    frame count and fps, at the source rate. sources: their two files, for messages.
+    -> Interaction(actor, reactor) with ``text`` on it and on both people.
     """
     if first.num_frames != second.num_frames:
         raise MotionFormatError(
             f"{name}: the two people have {first.num_frames} and {second.num_frames} frames")
+    first, second = keep_frames([first, second], max_gap, [str(s) for s in sources])
     first, second = to_fps(first), to_fps(second)
     if align_floor:
         first, second = align_floor_pair(first, second)
@@ -209,8 +337,11 @@ def finish_pair(first: Motion, second: Motion, *, actor_is_first: bool, text=(),
     return Interaction(actor, reactor, text=text, name=name)
 
 
-def finish_single(motion: Motion, align_floor: bool = True) -> Motion:
-    """Resample one person to 30 fps and put them on the floor."""
+def finish_single(motion: Motion, align_floor: bool = True, max_gap: int = 5,
+                  source: str = "") -> Motion:
+    """Trim and repair (:func:`keep_frames`), resample one person to 30 fps and put them on the
+    floor. motion: at its source rate; source: its file, for messages."""
+    (motion,) = keep_frames([motion], max_gap, [str(source)] if source else [])
     motion = to_fps(motion)
     if align_floor:
         motion = shift_z(motion, floor_shift(motion))
@@ -327,16 +458,14 @@ def _npz_project(p: Path, fps: float | None, max_gap: int,
         rot = m.rotations
         if rot is not None and not np.isfinite(rot).all():
             rot = finite_rows(rot, str(p), "rotations", max_gap)
-        m = dataclasses.replace(m, joints=j, rotations=rot, fps=fps or m.fps)
-        return to_fps(m)
+        return dataclasses.replace(m, joints=j, rotations=rot, fps=fps or m.fps)
 
     if isinstance(item, Interaction):
         actor, reactor = fix(item.actor), fix(item.reactor)
-        if align_floor:
-            actor, reactor = align_floor_pair(actor, reactor)
-        return Interaction(actor, reactor, text=item.text, name=item.name)
-    m = fix(item)
-    return shift_z(m, floor_shift(m)) if align_floor else m
+        return finish_pair(actor, reactor, actor_is_first=True, text=item.text, name=item.name,
+                           align_floor=align_floor, max_gap=max_gap,
+                           sources=(f"{p} (actor)", f"{p} (reactor)"))
+    return finish_single(fix(item), align_floor=align_floor, max_gap=max_gap, source=str(p))
 
 
 def load_any(path, format: str | None = None, fps: float | None = None,

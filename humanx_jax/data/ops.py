@@ -5,9 +5,15 @@ Two kinds of function live here:
 * array functions used as training features or evaluation metrics (:func:`foot_contacts`,
   :func:`foot_skating`, :func:`y_up_to_z_up`, :func:`rotate_frame_quat`) are written with
   ``jax.numpy`` so they also run inside ``jit``/``vmap``; they take NumPy input too;
-* loader-side clean-up (:func:`fill_nan_gaps`, :func:`resample`, :func:`align_floor`,
-  :func:`center_xy`, :func:`lowest_foot_height`, :func:`motion_summary`) runs once per file on the
-  host with NumPy and returns NumPy arrays / :class:`~humanx_jax.motion.Motion` objects.
+* loader-side clean-up (:func:`fill_nan_gaps`, :func:`complete_range`,
+  :func:`repair_discontinuities`, :func:`resample`, :func:`align_floor`, :func:`center_xy`,
+  :func:`lowest_foot_height`, :func:`motion_summary`) runs once per file on the host with NumPy
+  and returns NumPy arrays / :class:`~humanx_jax.motion.Motion` objects.
+
+The one physical bound on how far a person moves between two frames is
+:data:`MAX_FRAME_DISPLACEMENT` (metres per 30 fps frame; :func:`displacement_bound` scales it to a
+source's own frame rate). Every loader checks it, before resampling, with
+:func:`repair_discontinuities`.
 
 World frame: Z up, metres (see :mod:`humanx_jax.skeleton`).
 """
@@ -152,7 +158,7 @@ def _runs(mask: np.ndarray):
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
 
 
-def fill_nan_gaps(joints, max_gap: int = 5, name: str = ""):
+def fill_nan_gaps(joints, max_gap: int = 5, name: str = "", first_frame: int = 0):
     """Fill short runs of missing (NaN) joint positions by linear interpolation.
 
     joints: (T, J, 3) (any J; a point with any NaN coordinate counts as missing).
@@ -161,7 +167,8 @@ def fill_nan_gaps(joints, max_gap: int = 5, name: str = ""):
     start or end of the clip. A longer gap (or a joint that is never valid) raises
     :class:`MotionFormatError` naming ``name`` and the first frame of that gap; the exception has
     an attribute ``frame`` with that frame index (loaders use it to report a line number).
-    A ``warnings.warn`` says how many frames of ``name`` were filled.
+    A ``warnings.warn`` says how many frames of ``name`` were filled. first_frame: the file's
+    number of row 0 (when ``joints`` is a slice of a clip), added to every frame reported.
     Returns (filled (T, J, 3) float32, n_filled_frames: number of frames that had any NaN).
     """
     j = np.array(joints, np.float64, copy=True)
@@ -192,6 +199,7 @@ def fill_nan_gaps(joints, max_gap: int = 5, name: str = ""):
             j[miss, k, c] = np.interp(t[miss], t[good], j[good, k, c])
     if worst is not None:
         s, n, k, edge = worst
+        s += int(first_frame)
         where = "at the start/end of the clip " if edge else ""
         err = MotionFormatError(
             f"{label}: joint {k} is missing (NaN) for {n} frames {where}from frame {s} "
@@ -201,6 +209,196 @@ def fill_nan_gaps(joints, max_gap: int = 5, name: str = ""):
     warnings.warn(f"{label}: filled {n_filled} frame(s) with missing (NaN) joint positions by "
                   f"interpolation (gaps of at most {max_gap} frames)", stacklevel=2)
     return j.astype(np.float32), n_filled
+
+
+# ----------------------------------------------------------------------------------------------
+# Missing edges and discontinuities (loader side, NumPy)
+# ----------------------------------------------------------------------------------------------
+
+# The physical bound: no person moves more than this between two frames at 30 fps (15 m/s).
+MAX_FRAME_DISPLACEMENT = 0.5
+# Leading/trailing frames cut off from the rest of a clip by a jump are trimmed when there are at
+# most this many seconds of them (a bind frame, an origin frame); a longer piece is an error.
+MAX_EDGE_OUTLIER_SECONDS = 0.5
+
+
+class DiscontinuityError(MotionFormatError):
+    """A jump that cannot be repaired. ``frame``: the first frame after it (file numbering),
+    ``distance``: how far the body moved into that frame (m)."""
+
+    def __init__(self, message: str, frame: int, distance: float):
+        super().__init__(message)
+        self.frame = int(frame)
+        self.distance = float(distance)
+
+
+class FrameRepairWarning(UserWarning):
+    """A loader trimmed or interpolated frames. ``source``: the file (or file and person);
+    ``events``: tuple of dicts, each with ``kind`` ("discontinuity" or "missing"), ``action``
+    ("trimmed" or "interpolated"), ``frames`` ([first, last], file numbering) and, for a
+    discontinuity, ``frame`` (first frame after the jump), ``distance_m`` and ``bound_m``."""
+
+    def __init__(self, message: str, source: str = "", events=()):
+        super().__init__(message)
+        self.source = str(source)
+        self.events = tuple(events)
+
+
+@dataclasses.dataclass(frozen=True)
+class Repair:
+    """What :func:`repair_discontinuities` found. start, stop: the frames kept, ``[start,
+    stop)`` of the input; replaced: (T,) bool, frames rebuilt by interpolation; events: tuple of
+    dicts as :class:`FrameRepairWarning` has them; joints: (T, 22, 3) the input with the
+    replaced frames interpolated (rows outside ``[start, stop)`` are the input's)."""
+
+    joints: np.ndarray
+    start: int
+    stop: int
+    replaced: np.ndarray
+    events: tuple
+
+
+def displacement_bound(fps: float) -> float:
+    """:data:`MAX_FRAME_DISPLACEMENT` (metres per 30 fps frame) for one frame at ``fps``."""
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, got {fps}")
+    return MAX_FRAME_DISPLACEMENT * 30.0 / float(fps)
+
+
+def frame_displacement(joints) -> np.ndarray:
+    """How far the body moves into each frame: the median over joints of each joint's
+    displacement from the previous frame (one joint's glitch, e.g. a knee flipping about its hip,
+    does not count as the person moving). joints: (T, J, 3) metres -> (T - 1,) float64, entry
+    t - 1 for the step from frame t - 1 to frame t."""
+    j = np.asarray(joints, np.float64)
+    if len(j) < 2:
+        return np.zeros(0)
+    return np.median(np.linalg.norm(np.diff(j, axis=0), axis=-1), axis=1)
+
+
+def find_discontinuities(joints, fps: float, first_frame: int = 0) -> list[tuple[int, float]]:
+    """Frames the body jumps into: [(frame, distance_m)] where :func:`frame_displacement` exceeds
+    :func:`displacement_bound` at ``fps``. joints: (T, J, 3) metres, finite. first_frame: the
+    file's number of row 0 (added to the frames)."""
+    d = frame_displacement(joints)
+    bad = np.flatnonzero(d > displacement_bound(fps))
+    return [(int(t) + 1 + int(first_frame), float(d[t])) for t in bad]
+
+
+def complete_range(joints, *rows) -> tuple[int, int]:
+    """``(start, stop)``: from the first to one past the last frame in which ``joints`` (T, J, 3)
+    and every array of ``rows`` ((T, ...) each, e.g. rotations) are all finite; (0, 0) when no
+    frame is. Frames outside are the leading/trailing frames without the person."""
+    ok = np.isfinite(np.asarray(joints, np.float64)).reshape(len(joints), -1).all(axis=1)
+    for r in rows:
+        if r is not None:
+            ok &= np.isfinite(np.asarray(r, np.float64)).reshape(len(r), -1).all(axis=1)
+    idx = np.flatnonzero(ok)
+    return (0, 0) if len(idx) == 0 else (int(idx[0]), int(idx[-1]) + 1)
+
+
+def _frames_text(a: int, b: int) -> str:
+    return f"frame {a}" if a == b else f"frames {a}..{b}"
+
+
+def repair_discontinuities(joints, fps: float, max_gap: int = 5, name: str = "",
+                           first_frame: int = 0) -> Repair:
+    """Find jumps faster than the physical bound and handle them; raise for the ones that
+    cannot be handled.
+
+    joints: (T, J, 3) metres at the source rate ``fps`` (before resampling), finite. A jump is a
+    step whose :func:`frame_displacement` exceeds :func:`displacement_bound` (``fps``); the
+    jumps cut the clip into pieces. First, between two pieces longer than ``max_gap``, a run of
+    at most ``max_gap`` frames is an excursion (a teleport and back) and is rebuilt by linear
+    interpolation, as a NaN gap would be, when the bridge itself stays under the bound. Then
+    pieces at the start or the end of at most :data:`MAX_EDGE_OUTLIER_SECONDS` (and shorter
+    than what is left) are trimmed: a bind frame, a frame at the origin. Any other jump raises
+    :class:`DiscontinuityError` naming ``name``, the frame and the distance. first_frame: the
+    file's number of row 0, used in every frame reported. Pure: warns nothing (the loaders do).
+    -> :class:`Repair`.
+    """
+    j = np.asarray(joints, np.float64)
+    T = len(j)
+    label = name or "motion"
+    bound = displacement_bound(fps)
+    d = frame_displacement(j)
+    jumps = np.flatnonzero(d > bound) + 1                      # frames the body jumps into
+    replaced = np.zeros(T, bool)
+    if len(jumps) == 0:
+        return Repair(j.astype(np.float32), 0, T, replaced, ())
+    cuts = [0, *[int(t) for t in jumps], T]
+    pieces = [(cuts[i], cuts[i + 1]) for i in range(len(cuts) - 1)]   # [a, b) each
+    max_edge = max(1, int(round(MAX_EDGE_OUTLIER_SECONDS * fps)))
+    f0 = int(first_frame)
+    events = []
+
+    def event(action, a, b, at):
+        return {"kind": "discontinuity", "action": action, "frames": [a + f0, b - 1 + f0],
+                "frame": at + f0, "distance_m": round(float(d[at - 1]), 4),
+                "bound_m": round(bound, 4), "fps": float(fps)}
+
+    # Interior first: a run of at most max_gap frames between two longer pieces, whose ends
+    # bridge under the bound, is an excursion (a teleport and back): interpolate it.
+    long_ = [k for k, (a, b) in enumerate(pieces) if b - a > max_gap]
+    for k0, k1 in zip(long_[:-1], long_[1:]):
+        a, b = pieces[k0][1], pieces[k1][0]                    # the run [a, b) between them
+        if not 0 < b - a <= max_gap:
+            continue
+        bridge = np.median(np.linalg.norm(j[b] - j[a - 1], axis=-1)) / (b - a + 1)
+        if bridge > bound:
+            continue
+        w = (np.arange(a, b) - (a - 1)) / (b - a + 1.0)
+        j[a:b] = j[a - 1] + w[:, None, None] * (j[b] - j[a - 1])
+        replaced[a:b] = True
+        events.append(event("interpolated", a, b, a))
+    left = [(a, b) for a, b in pieces if not replaced[a:b].all()]
+    merged = [list(left[0])]
+    for a, b in left[1:]:
+        if a > merged[-1][1] and replaced[merged[-1][1]:a].all():   # only rebuilt between
+            merged[-1][1] = b
+        else:
+            merged.append([a, b])
+    pieces = [tuple(p) for p in merged]
+    # Then the ends: leading and trailing pieces are trimmed while short (and less than what
+    # remains): a bind frame, an origin frame.
+    start, stop = 0, T
+    while (len(pieces) > 1 and pieces[0][1] - start <= max_edge
+           and pieces[0][1] - start < stop - pieces[0][1]):
+        a, b = pieces.pop(0)
+        events.append(event("trimmed", start, b, b))
+        start = b
+    while (len(pieces) > 1 and stop - pieces[-1][0] <= max_edge
+           and stop - pieces[-1][0] < pieces[-1][0] - start):
+        a, b = pieces.pop()
+        events.append(event("trimmed", a, stop, a))
+        stop = a
+    if len(pieces) > 1:
+        at = pieces[1][0]
+        raise DiscontinuityError(
+            f"{label}: discontinuity at frame {at + f0}: the body jumps {d[at - 1]:.2f} m in "
+            f"one frame (bound {bound:.3g} m per frame at {fps:g} fps); it is neither at an "
+            f"end of the clip (at most {max_edge} frames are trimmed there) nor an excursion of "
+            f"at most max_gap={max_gap} frames that comes back (those are interpolated)",
+            at + f0, d[at - 1])
+    events.sort(key=lambda e: e["frames"][0])
+    return Repair(j.astype(np.float32), start, stop, replaced, tuple(events))
+
+
+def describe_events(events) -> str:
+    """One line per kind of repair, for warnings: e.g. "trimmed frame 0 (a jump of 2.51 m into
+    frame 1, bound 0.25 m per frame at 60 fps)". events: dicts as in :class:`Repair`."""
+    parts = []
+    for e in events:
+        a, b = e["frames"]
+        if e["kind"] == "missing":
+            parts.append(f"trimmed {_frames_text(a, b)} (no person: missing joints)")
+        elif e["kind"] == "partner":
+            parts.append(f"kept {_frames_text(a, b)}, the frames where both people are")
+        else:
+            parts.append(f"{e['action']} {_frames_text(a, b)} (a jump of {e['distance_m']:.2f} m "
+                         f"into frame {e['frame']}, bound {e['bound_m']:.3g} m per frame at "
+                         f"{e['fps']:g} fps)")
+    return "; ".join(parts)
 
 
 def resample_count(num_frames: int, src_fps: float, fps: float) -> int:
