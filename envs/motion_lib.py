@@ -320,6 +320,20 @@ def _check_fps(m: Motion, name: str) -> None:
                                 f"tracking env needs {FPS} (data.loaders.to_fps)")
 
 
+def _check_continuous(m: Motion, name: str) -> None:
+    """No reference across a discontinuity: a jump over the loaders' physical bound
+    (``data.ops.MAX_FRAME_DISPLACEMENT``; the loaders trim or repair them) is an error here."""
+    from humanx_jax.data.ops import displacement_bound, find_discontinuities
+
+    jumps = find_discontinuities(m.joints, m.fps)
+    if jumps:
+        f, dist = jumps[0]
+        raise MotionFormatError(
+            f"envs/motion_lib.py: clip {name!r} jumps {dist:.2f} m into frame {f} (bound "
+            f"{displacement_bound(m.fps):.3g} m per frame); load clips with data.loaders, which "
+            "trim or repair such frames")
+
+
 def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
                       predicted_actors: Sequence[np.ndarray] | None = None) -> MotionLib:
     """Library of two-person clips (synthetic set, planner outputs); the reactor is tracked.
@@ -337,6 +351,7 @@ def from_interactions(items: Sequence[Interaction], scale: float = 1.0,
     for i, it in enumerate(items):
         name = it.name or f"interaction {i}"
         _check_fps(it.reactor, name)
+        _check_continuous(it.reactor, name)
         k = scene_scale(it.reactor, scale)
         rot = _rotations_of(it.reactor, name)
         retargeted = it.reactor.rotations is None
@@ -359,6 +374,7 @@ def from_motions(motions: Sequence[Motion], scale: float = 1.0) -> MotionLib:
     for i, m in enumerate(motions):
         name = m.name or f"motion {i}"
         _check_fps(m, name)
+        _check_continuous(m, name)
         k = scene_scale(m, scale)
         rot = _rotations_of(m, name)
         actor = absent_actor(m.num_frames, scale)

@@ -388,3 +388,18 @@ def test_data_check_reports_discontinuities(tmp_path, capsys):
     assert (d["frame"], d["action"], d["frames"]) == (1, "trimmed", [0, 0])
     assert d["distance_m"] > 2.0 and d["bound_m"] == 0.5 and d["fps"] == 30.0
     assert d["source"].endswith("bind.npz")
+
+
+# ---------------------------------------------------------------------------------------------
+# The tracker's motion library refuses a reference across a jump
+# ---------------------------------------------------------------------------------------------
+
+def test_motion_lib_never_builds_across_a_jump():
+    from envs import motion_lib as ML
+
+    j = walk(60)
+    j[30:] += np.float32([3.0, 0.0, 0.0])
+    with pytest.raises(MotionFormatError, match=r"'broken' jumps 3\.04 m into frame 30"):
+        ML.from_motions([Motion(j, name="broken")])
+    with pytest.raises(MotionFormatError, match=r"jumps 3\.04 m into frame 30"):
+        ML.from_interactions([Interaction(Motion(walk(60)), Motion(j), name="pair")])
