@@ -9,6 +9,11 @@ physics metrics (penetration, floating, skating, interpenetration volume with th
 error against the plan, physics events), for the simulated reactor and, for comparison, for the
 kinematic plan. **Kinematic** (``--no-physics``, or no tracker): the planner's output is the
 reactor (Algorithm 1, a new window every k frames), video drawn with matplotlib.
+
+Before either, the capture's floor and up direction are estimated over the whole capture and
+the actor moved so that its floor is at z = 0 and its up is +Z (``--calibration``, default
+``auto``; ``off`` keeps it as loaded; :func:`calibrate_actor`); the line printed says what was
+done, and the output npz holds the moved actor.
 """
 
 from __future__ import annotations
@@ -192,21 +197,52 @@ def load_online_planner(checkpoint=None, seed: int = 0):
     return OnlinePlanner(planner, params, stats, enc.embed, seed=seed), meta
 
 
+def calibrate_actor(joints, setting="auto") -> tuple[np.ndarray, dict | None, str]:
+    """Put a capture's floor at z = 0 and its up on +Z (``--calibration``).
+
+    joints: (T, 22, 3); setting: "auto" (estimated over the whole capture:
+    ``calibration.estimate_clip``), "off", a ``calibration.Calibration`` or a ``--calibration``
+    string. -> (joints (T, 22, 3) moved, the calibration as a dict or None when off, a one-line
+    account of what was done).
+    """
+    from humanx_jax import calibration as C
+
+    if isinstance(setting, str):
+        setting = C.parse_setting(setting)
+    if setting == "off":
+        return np.asarray(joints, np.float32), None, "calibration: off (taken as Z-up, floor 0)"
+    cal = C.estimate_clip(joints) if setting == "auto" else setting
+    moved = cal.apply(np.asarray(joints, np.float32))
+    if cal.status == "manual":
+        how = f"given: up {np.round(cal.up, 4).tolist()}, floor {cal.floor:.3f} m"
+    elif cal.level:
+        how = (f"estimated ({cal.cue}, {cal.frames} frames): tilt {cal.tilt_deg:.1f} deg "
+               f"< {C.LEVEL_TOLERANCE_DEG:g} taken as level, floor at z = {cal.floor:.3f} m")
+    else:
+        how = (f"estimated ({cal.cue}, {cal.frames} frames): up {np.round(cal.up, 4).tolist()} "
+               f"(tilt {cal.tilt_deg:.1f} deg), floor {cal.floor:.3f} m along it")
+    low = np.nanmin(moved[:, [10, 11], 2]) if np.isfinite(moved[:, [10, 11]]).any() else None
+    tail = "" if low is None else f"; lowest foot now {low:.3f} m"
+    return moved, cal.as_dict(), f"calibration: {how} -> rotated and shifted{tail}"
+
+
 def cmd_react(args):
     from humanx_jax.data.loaders import load_actor
 
     physics, tracker = use_physics(getattr(args, "physics", None), getattr(args, "tracker", None))
     actor = load_actor(args.actor, fps=args.fps)
-    joints = actor.joints if args.frames is None else actor.joints[: args.frames]
+    joints, cal, note = calibrate_actor(actor.joints, getattr(args, "calibration", None) or "auto")
+    print(note)
+    joints = joints if args.frames is None else joints[: args.frames]
     if physics:
-        return _react_physics_cmd(args, actor.name, joints, tracker)
+        return _react_physics_cmd(args, actor.name, joints, tracker, cal)
     if getattr(args, "physics", None) is None:
         print(f"note: no tracker checkpoint ({default_tracker_path()}); the reactor is the "
               "kinematic plan (pass --tracker PATH for physics)")
-    return _react_kinematic_cmd(args, actor.name, joints)
+    return _react_kinematic_cmd(args, actor.name, joints, cal)
 
 
-def _react_kinematic_cmd(args, name, joints):
+def _react_kinematic_cmd(args, name, joints, calibration=None):
     from humanx_jax.motion import Interaction, Motion, save_npz
 
     online, _ = load_online_planner(args.checkpoint, args.seed)
@@ -228,7 +264,8 @@ def _react_kinematic_cmd(args, name, joints):
         print(f"wrote {args.video}")
     summary = {"frames": int(len(joints)), "windows": n_win, "seconds": seconds,
                "min_pelvis_distance_m": float(np.min(np.linalg.norm(
-                   joints[:, 0, :2] - out["reactor"][:, 0, :2], axis=-1)))}
+                   joints[:, 0, :2] - out["reactor"][:, 0, :2], axis=-1))),
+               "calibration": calibration}
     print(json.dumps(summary))
     return 0
 
@@ -239,7 +276,7 @@ def metrics_path(out_npz) -> Path:
     return p.with_name(p.stem + ".physics.json")
 
 
-def _react_physics_cmd(args, name, joints, tracker):
+def _react_physics_cmd(args, name, joints, tracker, calibration=None):
     from humanx_jax.motion import Interaction, Motion, atomic_write, save_npz
 
     every = getattr(args, "replan_every", None) or DEFAULT_REPLAN_EVERY
@@ -254,7 +291,8 @@ def _react_physics_cmd(args, name, joints, tracker):
     save_npz(args.out, inter)
     metrics = physics_metrics(joints, res)
     metrics.update(actor=str(args.actor), prompt=args.text or None,
-                   tracker=str(tracker), planner=str(args.checkpoint or DEFAULT_PLANNER))
+                   tracker=str(tracker), planner=str(args.checkpoint or DEFAULT_PLANNER),
+                   calibration=calibration)
     mpath = metrics_path(args.out)
     atomic_write(mpath, lambda f: Path(f).write_text(json.dumps(metrics, indent=2)))
     print(f"wrote {args.out}: {len(joints)} frames simulated in {res['seconds']:.1f} s "

@@ -19,6 +19,10 @@ the same ``(target, actor)`` per frame and returns the simulated reactor pose.
 
 Nothing in the loop can emit NaN: a non-finite plan is discarded and a non-finite stepper output
 is replaced by the last good reactor frame (both counted in the statistics).
+
+The actor frames arrive already in the project frame: the source moves each one with its
+``calibrator`` (``live.sources.Calibrator``: the floor and up direction, estimated from the stream
+or given) before anything else; its estimate is in the statistics (``calibration``).
 """
 
 from __future__ import annotations
@@ -331,6 +335,9 @@ class LiveLoop:
             "stepper": self.stepper.name, **self.counts,
             "source": dict(getattr(self.source, "stats", {})),
         }
+        cal = getattr(self.source, "calibrator", None)
+        if cal is not None:   # the floor / up estimate the actor frames are moved by
+            s["calibration"] = cal.snapshot()
         if self.last_error:
             s["last_error"] = self.last_error
         return s

@@ -8,9 +8,13 @@ Messages are JSON text frames. Client -> server:
 * ``{"type": "actor", "t": 12.033, "layout": "smpl22", "up": "z_up",
   "joints": [[x, y, z], ...] | {"name": [x, y, z], ...}, "confidence": [c, ...] | {...}}``
 * ``{"type": "prompt", "text": "two people shake hands"}`` (``null`` or ``""`` clears it)
+* ``{"type": "calibrate", "mode": "auto" | "off"}`` or ``{"type": "calibrate", "up": [x, y, z],
+  "floor": f}`` or ``{"type": "calibrate", "rotation": [[...]] * 3, "translation": [x, y, z]}``
+  (the floor and up direction of the client's frame: re-estimate, none, or given)
 * ``{"type": "ping"}``
 
-Server -> client: ``hello`` (on connect), ``frame`` (30 Hz), ``error``, ``prompt``, ``pong``.
+Server -> client: ``hello`` (on connect), ``frame`` (30 Hz), ``error``, ``prompt``,
+``calibration``, ``pong``.
 """
 
 from __future__ import annotations
@@ -231,6 +235,31 @@ def parse_prompt(msg: dict) -> str | None:
     return text.strip() or None
 
 
+def parse_calibrate(msg: dict):
+    """Validate a ``calibrate`` message -> "auto" | "off" | a manual calibration.Calibration.
+    Raises ProtocolError("schema") on anything else."""
+    from humanx_jax import calibration as C
+
+    mode = msg.get("mode")
+    given = {k: msg[k] for k in ("up", "floor", "rotation", "translation") if k in msg}
+    if mode is not None:
+        if mode not in ("auto", "off") or given:
+            raise ProtocolError("schema", "calibrate: 'mode' must be 'auto' or 'off' (and comes "
+                                          "without up/floor/rotation/translation)")
+        return mode
+    if not given:
+        raise ProtocolError("schema", "calibrate needs 'mode' ('auto' or 'off'), 'up' and "
+                                      "'floor', or 'rotation' and 'translation'")
+    for k, v in given.items():   # numbers only (no strings, booleans or nulls)
+        flat = np.asarray(v, dtype=object).reshape(-1) if isinstance(v, list) else [v]
+        if not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in flat):
+            raise ProtocolError("schema", f"calibrate.{k} must hold numbers")
+    try:
+        return C.from_dict(given)
+    except ValueError as e:
+        raise ProtocolError("schema", f"calibrate: {e}") from None
+
+
 def decode(raw) -> dict:
     """A raw WebSocket message -> a JSON object with a known ``type``; ProtocolError otherwise."""
     if isinstance(raw, (bytes, bytearray)):
@@ -243,9 +272,9 @@ def decode(raw) -> dict:
         raise ProtocolError("bad_json", f"not valid JSON: {e}") from None
     if not isinstance(msg, dict):
         raise ProtocolError("schema", "a message must be a JSON object")
-    if msg.get("type") not in ("actor", "prompt", "ping"):
+    if msg.get("type") not in ("actor", "prompt", "calibrate", "ping"):
         raise ProtocolError("schema", f"unknown message type {msg.get('type')!r}; "
-                                      "expected 'actor', 'prompt' or 'ping'")
+                                      "expected 'actor', 'prompt', 'calibrate' or 'ping'")
     return msg
 
 

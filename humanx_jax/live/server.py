@@ -26,7 +26,8 @@ from websockets.http11 import Response
 
 from humanx_jax.live.loop import LiveLoop
 from humanx_jax.live.protocol import (HARD_MAX_MESSAGE_BYTES, ProtocolError, decode,
-                                      error_message, hello_message, parse_actor, parse_prompt)
+                                      error_message, hello_message, parse_actor,
+                                      parse_calibrate, parse_prompt)
 from humanx_jax.live.sources import StreamSource
 
 STATIC = Path(__file__).resolve().parent / "static"
@@ -113,8 +114,20 @@ class LiveServer:
                                             ("Content-Length", str(len(body)))]), body)
 
     def status(self) -> dict:
+        cal = getattr(self.live.source, "calibrator", None)
         return {"loop": self.live.stats(), "server": dict(self.counts, clients=len(self.clients)),
-                "prompt": self.live.prompt, "source": self.source_name}
+                "prompt": self.live.prompt, "source": self.source_name,
+                "calibration": None if cal is None else cal.snapshot(full=True)}
+
+    def calibrate(self, setting) -> dict:
+        """Set the source's calibration ("auto" re-estimates, "off", or a Calibration) and start
+        a new interaction (the histories were in the old frame). -> the new snapshot."""
+        src = self.live.source
+        if not hasattr(src, "set_calibration"):
+            raise ProtocolError("no_calibration", f"{self.source_name} has no calibration")
+        src.set_calibration(setting)
+        self.live.restart()
+        return src.calibrator.snapshot(full=True)
 
     # ---------------------------------------------------------------- WebSocket
     async def _handler(self, ws):
@@ -126,8 +139,10 @@ class LiveServer:
         c = Client(ws, asyncio.Queue(CLIENT_QUEUE), self._next_id)
         self.counts["connections"] += 1
         hello = hello_message()
+        cal = getattr(self.live.source, "calibrator", None)
         hello.update(client_id=c.id, prompt=self.live.prompt, source=self.source_name,
-                     accepts_actor=self.stream is not None, stepper=self.live.stepper.name)
+                     accepts_actor=self.stream is not None, stepper=self.live.stepper.name,
+                     calibration=None if cal is None else cal.snapshot(full=True))
         await ws.send(json.dumps(hello))
         self.clients.add(c)
         sender = asyncio.ensure_future(self._sender(c))
@@ -159,6 +174,15 @@ class LiveServer:
             text = parse_prompt(msg)
             self.live.set_prompt(text)
             out = json.dumps({"type": "prompt", "text": text, "by": c.id})
+            for other in list(self.clients):
+                try:
+                    await other.ws.send(out)
+                except ConnectionClosed:
+                    pass
+        elif kind == "calibrate":
+            snap = self.calibrate(parse_calibrate(msg))
+            out = json.dumps({"type": "calibration", "calibration": snap, "by": c.id},
+                             allow_nan=False)
             for other in list(self.clients):
                 try:
                     await other.ws.send(out)
@@ -266,21 +290,22 @@ def start_in_thread(server: LiveServer) -> ServerThread:
 
 
 # -------------------------------------------------------------------- CLI
-def make_source(actor: str | None, fps: float | None = None):
-    """``None`` -> StreamSource; ``synthetic[:KIND[:SEED]]`` -> the built-in clip; else a file."""
+def make_source(actor: str | None, fps: float | None = None, calibration="off"):
+    """``None`` -> StreamSource; ``synthetic[:KIND[:SEED]]`` -> the built-in clip; else a file.
+    calibration: "auto", "off" or a calibration.Calibration (``--calibration``)."""
     from humanx_jax.live import sources
 
     if actor is None:
-        return StreamSource()
+        return StreamSource(calibration=calibration)
     if actor == "synthetic" or actor.startswith("synthetic:"):
         parts = actor.split(":")
         kind = parts[1] if len(parts) > 1 and parts[1] else "handshake"
         seed = int(parts[2]) if len(parts) > 2 else 7
-        return sources.synthetic_source(kind, seed)
+        return sources.synthetic_source(kind, seed, calibration=calibration)
     if not Path(actor).exists():
         raise FileNotFoundError(f"--actor {actor}: no such file (use 'synthetic' or "
                                 "'synthetic:KIND' for the built-in example)")
-    return sources.file_source(actor, fps=fps)
+    return sources.file_source(actor, fps=fps, calibration=calibration)
 
 
 def cmd_serve(args):
@@ -292,7 +317,10 @@ def cmd_serve(args):
     if host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:
         raise ValueError(f"--host {host} exposes the server beyond this machine; "
                          "pass --allow-remote as well to do that")
-    source = make_source(args.actor, getattr(args, "fps", None))
+    from humanx_jax.calibration import parse_setting
+
+    calibration = parse_setting(getattr(args, "calibration", None) or "auto")
+    source = make_source(args.actor, getattr(args, "fps", None), calibration)
     prompt = args.text if args.text is not None else getattr(source, "text", None)
     online, _ = load_online_planner(args.checkpoint, args.seed)
     from humanx_jax.live.physics import stepper_for
@@ -315,6 +343,11 @@ def cmd_serve(args):
             except (NotImplementedError, RuntimeError):
                 pass
         print(f"humanx serve: actor from {server.source_name}; prompt {prompt!r}", flush=True)
+        cal = source.calibrator.snapshot()
+        how = ("estimated from the stream (floor and up; `calibrate` message to reset)"
+               if cal["mode"] == "auto" else "off (input taken as Z-up, floor at z = 0)"
+               if cal["mode"] == "off" else f"given: up {cal['up']}, floor {cal['floor']} m")
+        print(f"  calibration: {how}", flush=True)
         print(f"  viewer:    http://{host}:{port}/", flush=True)
         print(f"  WebSocket: ws://{host}:{port}/  (protocol: humanx_jax/live/PROTOCOL.md)",
               flush=True)

@@ -18,7 +18,56 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from humanx_jax import calibration as C
 from humanx_jax.live.protocol import FPS, ActorCompleter, ActorMessage
+
+
+class Calibrator:
+    """The floor and up direction of an actor source (thread-safe holder of a
+    ``calibration.StreamState``). ``setting``: "auto" (estimated from the stream), "off" (the
+    input is already the project frame) or a manual ``calibration.Calibration``.
+
+    ``apply(joints (22, 3)) -> (22, 3)``: takes the frame into the estimate, then moves it into
+    the project frame with the current calibration (NaN rows stay NaN). ``set(setting)`` starts
+    over with a new setting ("auto" re-estimates); ``changes`` counts those.
+    """
+
+    def __init__(self, setting="auto"):
+        self._lock = threading.Lock()
+        self.setting = setting
+        self.state = C.stream_start(setting)
+        self.changes = 0
+
+    def set(self, setting) -> None:
+        state = C.stream_start(setting)
+        with self._lock:
+            self.setting, self.state = setting, state
+            self.changes += 1
+
+    def apply(self, joints: np.ndarray) -> np.ndarray:
+        if self.state.mode == "off":
+            return np.array(joints, np.float32)
+        with self._lock:
+            self.state = C.stream_observe(self.state, joints)
+            cal = C.stream_calibration(self.state)
+        return cal.apply(np.asarray(joints, np.float32))
+
+    @property
+    def calibration(self) -> C.Calibration:
+        with self._lock:
+            return C.stream_calibration(self.state)
+
+    def snapshot(self, full: bool = False) -> dict:
+        """The current estimate for the statistics: status, up, floor, cue, tilt_deg, level,
+        frames (and with ``full`` the rotation and translation); mode, rejected, changes."""
+        with self._lock:
+            st = self.state
+            d = C.stream_calibration(st).as_dict()
+        if not full:
+            d.pop("rotation")
+            d.pop("translation")
+        d.update(mode=st.mode, rejected=st.rejected, changes=self.changes)
+        return d
 
 
 @dataclass(frozen=True)
@@ -32,9 +81,11 @@ class ActorSample:
 
 
 class FileSource:
-    """Replays ``joints`` (T, 22, 3) Z-up metres at ``fps``, looping, from the first ``latest``."""
+    """Replays ``joints`` (T, 22, 3) Z-up metres at ``fps``, looping, from the first ``latest``;
+    each new frame goes through the :class:`Calibrator` (``calibration``, default "off")."""
 
-    def __init__(self, joints, fps: float = FPS, name: str = "file", text: str | None = None):
+    def __init__(self, joints, fps: float = FPS, name: str = "file", text: str | None = None,
+                 calibration="off"):
         j = np.asarray(joints, np.float32)
         if j.ndim != 3 or j.shape[1:] != (22, 3) or j.shape[0] < 1:
             raise ValueError(f"{name}: actor joints must be (T, 22, 3), got {j.shape}")
@@ -43,34 +94,44 @@ class FileSource:
         self.joints, self.fps, self.name, self.text = j, float(fps), name, text
         self.t0: float | None = None
         self.stats = {"received": 0}
+        self.calibrator = Calibrator(calibration)
+        self._last: tuple[int, np.ndarray] | None = None
+
+    def set_calibration(self, setting) -> None:
+        """A new calibration setting ("auto" re-estimates from the frames played next)."""
+        self.calibrator.set(setting)
+        self._last = None
 
     def latest(self, now: float) -> ActorSample:
         if self.t0 is None:
             self.t0 = now
         n = int((now - self.t0) * self.fps + 1e-6)
         self.stats["received"] = n + 1
-        return ActorSample(self.joints[n % len(self.joints)], self.t0 + n / self.fps, n,
-                           n / self.fps)
+        last = self._last
+        if last is None or last[0] != n:   # a new frame: into the estimate, then moved
+            last = self._last = (n, self.calibrator.apply(self.joints[n % len(self.joints)]))
+        return ActorSample(last[1], self.t0 + n / self.fps, n, n / self.fps)
 
     def describe(self) -> str:
         return f"{self.name} ({len(self.joints)} frames at {self.fps:g} fps, looping)"
 
 
-def synthetic_source(kind: str = "handshake", seed: int = 7) -> FileSource:
+def synthetic_source(kind: str = "handshake", seed: int = 7, calibration="auto") -> FileSource:
     """The built-in example: the actor of a procedural two-person clip, looping."""
     from humanx_jax.data import synth
 
     clip = synth.generate_clip(kind, seed)
     return FileSource(clip.actor.joints, FPS, name=f"synthetic:{kind}:{seed}",
-                      text=clip.text[0] if clip.text else None)
+                      text=clip.text[0] if clip.text else None, calibration=calibration)
 
 
-def file_source(path, fps: float | None = None) -> FileSource:
+def file_source(path, fps: float | None = None, calibration="auto") -> FileSource:
     """A capture file (any format ``data.loaders.load_actor`` reads), replayed at 30 fps."""
     from humanx_jax.data.loaders import load_actor
 
     m = load_actor(path, fps=fps)
-    return FileSource(m.joints, FPS, name=str(path), text=m.text[0] if m.text else None)
+    return FileSource(m.joints, FPS, name=str(path), text=m.text[0] if m.text else None,
+                      calibration=calibration)
 
 
 @dataclass
@@ -80,11 +141,15 @@ class StreamSource:
     Only the newest frame is kept (the loop is real-time: a burst of old frames is not replayed;
     the superseded ones are counted). Frames whose timestamp is not newer than the last accepted
     one are dropped as out-of-order / duplicates. One client (the ``owner``) feeds the stream; it
-    is released when that client disconnects, and the next client starts a fresh timeline.
+    is released when that client disconnects, and the next client starts a fresh timeline (and,
+    with ``calibration`` "auto", a fresh floor estimate). Every accepted frame goes through the
+    :class:`Calibrator` (into the project frame) before the missing joints are completed;
+    ``calibration`` is "off" by default here, "auto" in ``humanx serve``.
     """
     stats: dict = field(default_factory=lambda: {
         "received": 0, "accepted": 0, "out_of_order": 0, "duplicates": 0, "superseded": 0,
         "incomplete": 0, "unusable": 0})
+    calibration: object = "off"   # "auto" | "off" | a calibration.Calibration
 
     def __post_init__(self):
         self._lock = threading.Lock()
@@ -95,6 +160,13 @@ class StreamSource:
         self.owner = None
         self.completer = ActorCompleter()
         self.text = None
+        self.calibrator = Calibrator(self.calibration)
+
+    def set_calibration(self, setting) -> None:
+        """A new calibration setting; the completer forgets joints seen in the old frame."""
+        with self._lock:
+            self.calibrator.set(setting)
+            self.completer.reset()
 
     def claim(self, client) -> bool:
         """Let ``client`` own the stream if nobody does. -> whether it owns it now."""
@@ -103,6 +175,8 @@ class StreamSource:
                 self.owner = client
                 self._last_t = None
                 self.completer.reset()
+                if self.calibrator.state.mode == "auto" and self.calibrator.state.seen:
+                    self.calibrator.set("auto")   # a new actor, maybe a new camera
             return self.owner is client
 
     def release(self, client):
@@ -121,7 +195,7 @@ class StreamSource:
                 return key[:-1] if key == "duplicates" else key
             if (msg.confidence <= 0).any():
                 self.stats["incomplete"] += 1
-            joints = self.completer.complete(msg.joints, msg.confidence)
+            joints = self.completer.complete(self.calibrator.apply(msg.joints), msg.confidence)
             if joints is None:
                 self.stats["unusable"] += 1
                 return "unusable"
