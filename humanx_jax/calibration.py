@@ -63,6 +63,12 @@ PLANE_OUTLIER = 0.03      # m: contact points this far from the fitted plane are
 # like a spread of sqrt(PRIOR / n) m of n contact points.
 PLANE_PRIOR = 0.9
 LEVEL_TOLERANCE_DEG = 3.0  # an estimated tilt below this is taken as level (see estimate())
+# A whole capture (``humanx react``) comes through the project's loaders, which make it Z-up with
+# its floor at 0 (BVH always): it is only changed when clearly off. On the 31 level CMU captures
+# the estimator's worst tilt is 5.8 degrees (dance, sideways dribbling: a lean the foot points do
+# not pin down) and its worst floor 8.4 cm (dance on the toes) from the loaders'.
+CLIP_LEVEL_TOLERANCE_DEG = 8.0
+CLIP_FLOOR_TOLERANCE = 0.1
 LOCK_FRAMES = 60           # usable frames of the first estimate (2 s), then locked
 WINDOW_FRAMES = 300        # frames of a refresh estimate (10 s)
 REFRESH_FRAMES = 30        # frames between refreshes after locking
@@ -405,12 +411,18 @@ def estimate(joints, fps: float = FPS, status: str = "estimate", ankle_h: float 
     return dataclasses.replace(cal, tilt_deg=tilt, level=flat)
 
 
-def estimate_clip(joints, fps: float = FPS) -> Calibration:
+def estimate_clip(joints, fps: float = FPS, level_deg: float = CLIP_LEVEL_TOLERANCE_DEG,
+                  floor_tol: float = CLIP_FLOOR_TOLERANCE) -> Calibration:
     """:func:`estimate` over a whole capture, for ``humanx react``. joints: (T, 22, 3).
-    Raises ValueError when the capture has no usable frame."""
-    cal = estimate(joints, fps)
+
+    A tilt under ``level_deg`` is taken as level and, when level, a floor within ``floor_tol``
+    of z = 0 is kept at 0 (``cue`` "kept"): what the loaders did is only overridden when it is
+    clearly off. Raises ValueError when the capture has no usable frame."""
+    cal = estimate(joints, fps, level_deg=level_deg)
     if cal is None:
         raise ValueError("cannot estimate the floor: no frame has a pelvis or hips")
+    if cal.level and abs(cal.floor) < floor_tol:
+        cal = dataclasses.replace(cal, floor=0.0, cue=f"kept ({cal.cue}: {cal.floor:+.3f} m)")
     return cal
 
 

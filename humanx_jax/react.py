@@ -215,15 +215,21 @@ def calibrate_actor(joints, setting="auto") -> tuple[np.ndarray, dict | None, st
     moved = cal.apply(np.asarray(joints, np.float32))
     if cal.status == "manual":
         how = f"given: up {np.round(cal.up, 4).tolist()}, floor {cal.floor:.3f} m"
+    elif cal.level and cal.cue.startswith("kept"):
+        return (np.asarray(joints, np.float32), cal.as_dict(),
+                f"calibration: estimated over {cal.frames} frames: tilt {cal.tilt_deg:.1f} deg "
+                f"< {C.CLIP_LEVEL_TOLERANCE_DEG:g}, floor within "
+                f"{C.CLIP_FLOOR_TOLERANCE:g} m of z = 0 ({cal.cue[6:-1]}): level, left as loaded")
     elif cal.level:
         how = (f"estimated ({cal.cue}, {cal.frames} frames): tilt {cal.tilt_deg:.1f} deg "
-               f"< {C.LEVEL_TOLERANCE_DEG:g} taken as level, floor at z = {cal.floor:.3f} m")
+               f"< {C.CLIP_LEVEL_TOLERANCE_DEG:g} taken as level, floor at z = {cal.floor:.3f} m")
     else:
         how = (f"estimated ({cal.cue}, {cal.frames} frames): up {np.round(cal.up, 4).tolist()} "
                f"(tilt {cal.tilt_deg:.1f} deg), floor {cal.floor:.3f} m along it")
     low = np.nanmin(moved[:, [10, 11], 2]) if np.isfinite(moved[:, [10, 11]]).any() else None
     tail = "" if low is None else f"; lowest foot now {low:.3f} m"
-    return moved, cal.as_dict(), f"calibration: {how} -> rotated and shifted{tail}"
+    done = "shifted" if np.allclose(cal.up, [0.0, 0.0, 1.0]) else "rotated and shifted"
+    return moved, cal.as_dict(), f"calibration: {how} -> {done}{tail}"
 
 
 def cmd_react(args):

@@ -308,3 +308,8 @@ def test_react_on_a_lifted_capture_gives_the_original_output(tmp_path, online, a
     assert abs(a.actor.joints[:, [10, 11], 2].min()) < 0.01
     off = run("lifted", "--calibration", "off")
     np.testing.assert_allclose(off.actor.joints, clip + LIFT, atol=1e-5)
+    # a recording in a camera frame (1.2 m up, pitched 15 degrees) comes back to the world
+    cam, _ = to_camera(actor_clip)
+    moved, cal, note = react.calibrate_actor(cam.astype(np.float32))
+    assert np.linalg.norm(moved - actor_clip, axis=-1).max() < 0.02
+    assert cal["status"] == "estimate" and "rotated and shifted" in note
