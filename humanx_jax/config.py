@@ -50,6 +50,9 @@ class DenoiserConfig:
     dtype: str = "float32"       # compute dtype: float32 | bfloat16
 
 
+SAMPLERS = ("ddpm", "distilled")
+
+
 @dataclasses.dataclass(frozen=True)
 class DiffusionConfig:
     steps: int = 8               # T
@@ -57,6 +60,17 @@ class DiffusionConfig:
     text_drop: float = 0.15      # classifier-free guidance mask rate in training
     beta_schedule: str = "cosine"
     unroll: bool = False         # unroll the sampling loop (see planner.diffusion.sample)
+    # ddpm: the T-step guided chain (2B batch per step) | distilled: a student distilled from it
+    # (planner/distill.py), guidance w folded in, ``student_steps`` network calls of batch B
+    sampler: str = "ddpm"
+    student_steps: int = 1       # network evaluations per window of the distilled sampler
+
+    def __post_init__(self):
+        if self.sampler not in SAMPLERS:
+            raise ValueError(f"diffusion.sampler {self.sampler!r} is not one of {list(SAMPLERS)}")
+        if self.student_steps < 1 or self.steps % self.student_steps:
+            raise ValueError(f"diffusion.student_steps={self.student_steps} must divide "
+                             f"diffusion.steps={self.steps}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +96,24 @@ class PlannerTrainConfig:
     seed: int = 0
     out_dir: str = "runs/planner"
     devices: int = 0             # data-parallel over this many local devices (0: all of them)
+
+
+@dataclasses.dataclass(frozen=True)
+class DistillConfig:
+    """``humanx train distill`` (train/distill.py): progressive distillation of a planner into a
+    ``diffusion.student_steps``-step student; ``steps`` iterations in all, split evenly over the
+    halving stages (T -> T/2 -> ... -> student_steps), a fresh AdamW per stage."""
+
+    steps: int = 6000
+    batch: int = 64
+    lr: float = 1e-4
+    warmup: int = 50
+    grad_clip: float = 1.0
+    ema: float = 0.995           # EMA of the student within a stage (0: the raw parameters)
+    log_every: int = 50
+    val_every: int = 500
+    ckpt_every: int = 500
+    seed: int = 0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +201,7 @@ class Config:
     text: TextConfig = TextConfig()
     tracker: TrackerConfig = TrackerConfig()
     baseline: BaselineConfig = BaselineConfig()
+    distill: DistillConfig = DistillConfig()
 
 
 def _build(cls, values: dict[str, Any], where: str):
@@ -235,9 +268,25 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
     return _build(Config, raw, name_or_path)
 
 
+# Fields added after checkpoints and result tables were hashed: ``to_dict`` leaves them out while
+# they hold their default, so the dict (and eval/table.py's model keys) of every config that
+# does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
+_OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",))
+
+
 def to_dict(cfg) -> dict:
     """Plain nested dict (for checkpoints and reports)."""
-    return dataclasses.asdict(cfg)
+    d = dataclasses.asdict(cfg)
+    if not isinstance(cfg, Config):
+        return d
+    ref = dataclasses.asdict(Config())
+    for path in _OMIT_AT_DEFAULT:
+        node, ref_node = d, ref
+        for key in path[:-1]:
+            node, ref_node = node[key], ref_node[key]
+        if node[path[-1]] == ref_node[path[-1]]:
+            del node[path[-1]]
+    return d
 
 
 def from_dict(values: dict) -> Config:

@@ -3,7 +3,9 @@
 A window is the whole online step: canonicalise the h-frame history of both people, run the
 T-step guided reverse chain (conditional + unconditional branches as one batch), recover the k
 frames of both people in world coordinates. Weights are random (timing does not depend on them);
-inputs are random smooth motions, never zeros.
+inputs are random smooth motions, never zeros. A config whose ``diffusion.sampler`` is
+``distilled`` times the distilled student's window (``student_steps`` calls of batch B, no CFG
+batch). ``--config a,b`` times several presets in one run (e.g. ``default,default-onestep``).
 """
 
 from __future__ import annotations
@@ -73,7 +75,9 @@ def bench_planner_config(cfg, batches=(1, 1024), repeats: int = 50, dtype: str |
         compile_s = time.perf_counter() - t0
         reps = repeats if b <= 64 else max(5, repeats // 5)
         med, p90 = time_fn(fn, inputs, reps)
-        rows.append({"config": cfg.name, "batch": b, "dtype": cfg.denoiser.dtype,
+        rows.append({"config": cfg.name, "sampler": planner.sampler_name,
+                     "network_calls": planner.network_calls, "batch": b,
+                     "dtype": cfg.denoiser.dtype,
                      "compile_s": compile_s, "median_ms": med * 1000, "p90_ms": p90 * 1000,
                      "frames_per_s": b * planner.k / med, "repeats": reps,
                      "device": jax.devices()[0].device_kind})
@@ -83,15 +87,17 @@ def bench_planner_config(cfg, batches=(1, 1024), repeats: int = 50, dtype: str |
 def bench_planner(args):
     from humanx_jax.config import load_config
 
-    cfg = load_config(args.config, args.set)
-    rows = bench_planner_config(cfg, tuple(args.batch), args.repeats, args.dtype)
+    rows = []
+    for name in [c for c in args.config.split(",") if c]:
+        cfg = load_config(name, args.set)
+        rows += bench_planner_config(cfg, tuple(args.batch), args.repeats, args.dtype)
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
-        print(f"{'config':8} {'batch':>6} {'dtype':9} {'compile s':>9} {'median ms':>10} "
-              f"{'p90 ms':>8} {'frames/s':>10}  device")
+        print(f"{'config':8} {'sampler':12} {'batch':>6} {'dtype':9} {'compile s':>9} "
+              f"{'median ms':>10} {'p90 ms':>8} {'frames/s':>10}  device")
         for r in rows:
-            print(f"{r['config']:8} {r['batch']:6d} {r['dtype']:9} {r['compile_s']:9.1f} "
-                  f"{r['median_ms']:10.2f} {r['p90_ms']:8.2f} {r['frames_per_s']:10.0f}  "
-                  f"{r['device']}")
+            print(f"{r['config']:8} {r['sampler']:12} {r['batch']:6d} {r['dtype']:9} "
+                  f"{r['compile_s']:9.1f} {r['median_ms']:10.2f} {r['p90_ms']:8.2f} "
+                  f"{r['frames_per_s']:10.0f}  {r['device']}")
     return 0

@@ -2,7 +2,10 @@
 
 ``Planner.sample_window`` is Algorithm 1's inner step for a batch: canonicalise the interaction
 history, run the guided reverse chain, recover both people's next k frames in world
-coordinates. Everything is pure and jit-compiled once per batch size.
+coordinates. Everything is pure and jit-compiled once per batch size. The config's
+``diffusion.sampler`` chooses the chain (the guided T-step DDPM one, or a distilled student's
+few steps), so every user of a loaded planner (online planner, react, serve, the interaction
+step, sweeps) samples the way its checkpoint's config says.
 """
 
 from __future__ import annotations
@@ -15,7 +18,7 @@ import jax.numpy as jnp
 
 from humanx_jax import representation as rep
 from humanx_jax.config import Config
-from humanx_jax.planner import diffusion
+from humanx_jax.planner import diffusion, distill
 from humanx_jax.planner.denoiser import Denoiser, init_denoiser
 
 
@@ -48,6 +51,18 @@ class Planner:
     def k(self) -> int:
         return self.cfg.representation.future
 
+    @property
+    def sampler_name(self) -> str:
+        """``ddpm-T`` (guided chain, each call a 2B batch) or ``distilled-N`` (batch B)."""
+        d = self.cfg.diffusion
+        return f"distilled-{d.student_steps}" if d.sampler == "distilled" else f"ddpm-{d.steps}"
+
+    @property
+    def network_calls(self) -> int:
+        """Sequential denoiser evaluations per window (see :attr:`sampler_name`)."""
+        d = self.cfg.diffusion
+        return d.student_steps if d.sampler == "distilled" else d.steps
+
     @cached_property
     def module(self) -> Denoiser:
         return Denoiser(self.cfg.denoiser, rep.FEATURE_DIM, self.h, self.k)
@@ -70,7 +85,16 @@ class Planner:
         return rep.canonicalise(reactor, actor, reactor_rot, self.cfg.representation)
 
     def sample_normalised(self, params, history_n, text, has_text, rng, guidance=None):
-        """Guided reverse chain. history_n: (B, h, D) normalised -> (B, k, D) normalised."""
+        """Guided reverse chain. history_n: (B, h, D) normalised -> (B, k, D) normalised.
+
+        ``diffusion.sampler`` picks the chain: ``ddpm``, the T-step guided DDPM chain, or
+        ``distilled``, a distilled student's ``diffusion.student_steps`` network calls with the
+        guidance folded in (``planner.distill``; ``guidance`` may only repeat the folded w)."""
+        d = self.cfg.diffusion
+        if d.sampler == "distilled":
+            distill.folded_guidance(d.guidance, guidance)
+            return distill.sample_ddim(self.apply, params, self.schedule, history_n, text,
+                                       has_text, rng, self.k, d.student_steps, d.unroll)
         g = self.cfg.diffusion.guidance if guidance is None else guidance
         return diffusion.sample(self.apply, params, self.schedule, history_n, text, has_text, rng,
                                 self.k, g, self.cfg.diffusion.unroll)
