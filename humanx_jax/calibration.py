@@ -29,7 +29,7 @@ How (all NumPy, pure functions; joints ``(T, 22, 3)`` with NaN rows where a join
 
 :func:`estimate` does this over a clip (``humanx react``); the stream functions
 (:func:`stream_start`, :func:`stream_observe`) over the first :data:`LOCK_FRAMES` usable frames
-(re-estimated at every frame, the estimate used at once), then locked and refined every
+(re-estimated every few frames, the estimate used at once), then locked and refined every
 :data:`REFRESH_FRAMES` frames from the last :data:`WINDOW_FRAMES`, an exponential update
 (:data:`REFRESH_GAIN`) that rejects candidates far from the current estimate.
 """
@@ -70,6 +70,7 @@ LEVEL_TOLERANCE_DEG = 3.0  # an estimated tilt below this is taken as level (see
 CLIP_LEVEL_TOLERANCE_DEG = 8.0
 CLIP_FLOOR_TOLERANCE = 0.1
 LOCK_FRAMES = 60           # usable frames of the first estimate (2 s), then locked
+ESTIMATE_EVERY = 5         # until then: re-estimated at each of the first 5 frames, then every 5th
 WINDOW_FRAMES = 300        # frames of a refresh estimate (10 s)
 REFRESH_FRAMES = 30        # frames between refreshes after locking
 REFRESH_GAIN = 0.2         # exponential update per refresh (time constant ~5 s)
@@ -466,7 +467,8 @@ def _usable(frame: np.ndarray) -> bool:
 def stream_observe(state: StreamState, frame, fps: float = FPS) -> StreamState:
     """Take one input frame (22, 3) (NaN rows missing) into the estimate. -> the new state.
 
-    Until LOCK_FRAMES usable frames: the estimate over all of them, at every frame. Then every
+    Until LOCK_FRAMES usable frames: the estimate over all of them (at each of the first
+    ESTIMATE_EVERY frames, then at every ESTIMATE_EVERY-th, ~8 ms on the 2-core CPU). Then every
     REFRESH_FRAMES frames a candidate over the last WINDOW_FRAMES; one within REFRESH_MAX_DEG and
     REFRESH_MAX_FLOOR of the current estimate moves it by REFRESH_GAIN, others are rejected.
     """
@@ -479,6 +481,8 @@ def stream_observe(state: StreamState, frame, fps: float = FPS) -> StreamState:
     buf = np.concatenate([state.buffer, f])[-WINDOW_FRAMES:]
     keep = dataclasses.replace(state, buffer=buf, seen=seen)
     if seen <= LOCK_FRAMES:
+        if seen > ESTIMATE_EVERY and seen % ESTIMATE_EVERY and seen < LOCK_FRAMES:
+            return keep
         est = estimate(buf, fps, "estimating" if seen < LOCK_FRAMES else "locked")
         if est is None:
             return keep
