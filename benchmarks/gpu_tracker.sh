@@ -9,6 +9,7 @@
 #   bash benchmarks/gpu_tracker.sh eval NAME=CKPT ... [--max-frames N]  # held-out evaluation
 #   bash benchmarks/gpu_tracker.sh sweep [humanx eval flags]   # the timed issue-5 sweep (test split)
 #   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
+#   bash benchmarks/gpu_tracker.sh campaign RUN [flags]        # chunks of `humanx train campaign`
 # Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
 # run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar
@@ -54,6 +55,17 @@ case $mode in
     # only the newest checkpoint comes back (three would be ~15 MB, near the 16-MiB file limit)
     ls -d "runs/$RUN"/checkpoints/*/ 2>/dev/null | sort -V | head -n -1 | xargs -r rm -rf
     # Adam's state (~2x the networks) in a tar of its own, so that each stays under 16 MiB
+    tar -C runs -cf "$OUT/$(basename $RUN).tar" --exclude="$RUN/optimizer" "$RUN"
+    [ -d "runs/$RUN/optimizer" ] && tar -C runs -cf "$OUT/$(basename $RUN)_optimizer.tar" "$RUN/optimizer"
+    true ;;
+  campaign)   # campaign RUN [humanx train campaign flags]: one call = --chunks chunks
+    RUN=$1; shift
+    timeout 590 python3 -m humanx_jax.cli train campaign --out "runs/$RUN" "${CMUSET[@]}" "$@" \
+      2>&1 | tr '\r' '\n' | grep --line-buffered -v warp \
+      | awk '(NR%20==0 || !/step\/s/) {print; fflush()}' > "/tmp/campaign_$(basename $RUN).log"
+    tail -30 "/tmp/campaign_$(basename $RUN).log"
+    mkdir -p "runs/$RUN" && cp "/tmp/campaign_$(basename $RUN).log" "runs/$RUN/"
+    ls -d "runs/$RUN"/checkpoints/*/ 2>/dev/null | sort -V | head -n -1 | xargs -r rm -rf
     tar -C runs -cf "$OUT/$(basename $RUN).tar" --exclude="$RUN/optimizer" "$RUN"
     [ -d "runs/$RUN/optimizer" ] && tar -C runs -cf "$OUT/$(basename $RUN)_optimizer.tar" "$RUN/optimizer"
     true ;;

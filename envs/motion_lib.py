@@ -437,7 +437,7 @@ def collision_course(lib: MotionLib, gap: float = 0.3) -> MotionLib:
 
 # --------------------------------------------------------------------------------------------
 def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False,
-           solo_share: float | None = None):
+           solo_share: float | None = None, weights=None):
     """A random clip and start frame (uniform over the frames that leave at least
     ``min_remaining`` frames after it, clamped at 0). The clip is uniform over clips, or with
     ``by_frames`` (static) drawn in proportion to its length (the clip of a uniformly drawn
@@ -448,9 +448,25 @@ def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False,
     proportion to its length within its group (two-person or single-person), so a few thousand
     captured frames are not drowned by a large two-person set. A group without clips is never
     drawn.
+
+    ``weights`` (optional (C,) array, >= 0): each clip's probability above is multiplied by its
+    weight (then renormalised): the tracker's hard-negative mining draws the clips it fails on
+    more often (``train.campaign``). None: all 1.
     -> (clip () int32, start () int32)."""
     k1, k2 = jax.random.split(rng)
-    if solo_share is not None:
+    if weights is not None:
+        frames = lib.lengths.astype(jnp.float32)
+        if solo_share is not None:
+            solo = ~lib.present
+            n_solo = jnp.sum(jnp.where(solo, frames, 0.0))
+            n_duo = jnp.sum(frames) - n_solo
+            share = jnp.where(n_solo == 0, 0.0, jnp.where(n_duo == 0, 1.0, solo_share))
+            base = frames * jnp.where(solo, share / jnp.maximum(n_solo, 1.0),
+                                      (1.0 - share) / jnp.maximum(n_duo, 1.0))
+        else:
+            base = frames if by_frames else jnp.ones_like(frames)
+        clip = jax.random.categorical(k1, jnp.log(base * jnp.asarray(weights, jnp.float32)))
+    elif solo_share is not None:
         solo = ~lib.present                                         # (C,)
         frames = lib.lengths.astype(jnp.float32)
         n_solo = jnp.sum(jnp.where(solo, frames, 0.0))

@@ -24,7 +24,7 @@ the observation and the reward see the absent actor of a single-person clip (``p
 ``step(state, action)``: ``action`` in [-1, 1]^63 (clipped) is a residual around the *next
 reference frame's* hinge targets: ``ctrl = humanoid.pd_targets(qpos[7:], ref[t+1],
 config.action_scale * action)`` (radians, each the angle nearest the current hinge angle; the
-hinges are unlimited, see ``humanoid.JOINT_LIMITS``); 4 MJX
+hinges are unlimited, see ``humanoid.JOINT_LIMITS``); ``config.substeps`` (4) MJX
 substeps (``lax.fori_loop``), and ``t <- t+1``. The env reads the humanoid through
 :func:`kinematics_of` (positions/rotations current, velocities from the last substep).
 Reward and termination compare the humanoid with ``ref[t]``; the observation's goal is ``ref[t+1]``.
@@ -201,6 +201,28 @@ class EnvConfig:
     # physics
     solver_iterations: int = H.SOLVER_ITERATIONS
     ls_iterations: int = H.SOLVER_LS_ITERATIONS
+    # floor contact of the foot boxes (and the other floor pairs): sliding friction, friction
+    # cone ("pyramidal", MuJoCo's default, or "elliptic") and impratio (> 1 makes friction
+    # harder relative to the normal force, less creep of a planted foot; see sim_model)
+    # physics steps per 30 Hz control step: 4 = 120 Hz (default), 2 = the paper's 60 Hz (half
+    # the cost of every step); the physics timestep is CONTROL_DT / substeps
+    substeps: int = H.SUBSTEPS
+    foot_friction: float = 1.0
+    cone: str = "pyramidal"
+    impratio: float = 1.0
+    # PD targets low-passed: ctrl = (1 - s) * new + s * previous ctrl (0: off). Needs no state
+    # besides the mjx.Data, so the interaction step applies it the same way (control()).
+    ctrl_smoothing: float = 0.0
+    # foot-slip penalty (PHC-style contact consistency): slip_weight * mean over the four foot
+    # boxes of contact * |horizontal velocity|^2 (m^2/s^2), contact = the box's lowest sole
+    # corner within slip_height of the floor. 0: off.
+    slip_weight: float = 0.0
+    slip_height: float = 0.02           # m (x scale)
+    # curriculum of assistance (training only, never in evaluation or the product: a loaded
+    # tracker reads it as 0, policy.Tracker.env_config): a virtual spring-damper holding the
+    # pelvis on the reference pelvis (position and rotation), as residual force control does;
+    # its stiffness grows with root_assist (sim_model); annealed to 0 by train/campaign.py.
+    root_assist: float = 0.0
 
     def __post_init__(self):   # a config read back from JSON/YAML holds a list
         object.__setattr__(self, "collide_gap", tuple(float(g) for g in self.collide_gap))
@@ -208,6 +230,80 @@ class EnvConfig:
             raise ValueError(f"envs/tracking.py: solo_share {self.solo_share} is not in [0, 1]")
         if not 0.0 <= self.absent_prob <= 1.0:
             raise ValueError(f"envs/tracking.py: absent_prob {self.absent_prob} is not in [0, 1]")
+        if self.cone not in ("pyramidal", "elliptic"):
+            raise ValueError(f"envs/tracking.py: cone {self.cone!r} is not 'pyramidal' or "
+                             f"'elliptic'")
+        if int(self.substeps) < 1:
+            raise ValueError(f"envs/tracking.py: substeps {self.substeps} must be >= 1")
+        if not 0.0 <= self.ctrl_smoothing < 1.0:
+            raise ValueError(f"envs/tracking.py: ctrl_smoothing {self.ctrl_smoothing} is not in "
+                             f"[0, 1)")
+        if self.root_assist < 0 or self.slip_weight < 0 or self.impratio < 1.0 \
+                or self.foot_friction <= 0:
+            raise ValueError("envs/tracking.py: root_assist and slip_weight must be >= 0, "
+                             "impratio >= 1 and foot_friction > 0")
+
+
+# the pelvis assist (see EnvConfig.root_assist): a soft weld of the pelvis to a mocap body that
+# follows the reference pelvis, solved by MuJoCo's constraint solver (implicitly, so stable at any
+# level -- an explicit spring-damper force on the light pelvis body, tried first, diverged to NaN
+# within 30 steps at 30 Hz). Its time constant is ASSIST_TIMECONST / sqrt(root_assist) (the
+# stiffness grows with root_assist), critically damped.
+ASSIST_TIMECONST = 0.05   # s at root_assist = 1 (>= 2 physics steps at 120 Hz: 0.017 s)
+ASSIST_BODY = "assist_target"
+
+
+def sim_model(cfg: EnvConfig) -> mujoco.MjModel:
+    """The humanoid MjModel with the env's physics settings (timestep, solver iterations, floor
+    friction, friction cone, impratio; with ``root_assist`` > 0 also the assist's mocap body
+    ``ASSIST_BODY`` welded softly to the pelvis): the one model the training env and the
+    interaction step share."""
+    spec = H.build_spec(cfg.scale)
+    if cfg.root_assist > 0:
+        rest = H.rest_joint_positions(cfg.scale)[0]
+        spec.worldbody.add_body(name=ASSIST_BODY, pos=rest.tolist(), mocap=True)
+        tc = ASSIST_TIMECONST / float(np.sqrt(cfg.root_assist))
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="pelvis", name2=ASSIST_BODY,
+                          objtype=mujoco.mjtObj.mjOBJ_BODY, solref=[tc, 1.0])
+    model = spec.compile()
+    model.opt.timestep = H.CONTROL_DT / int(cfg.substeps)
+    model.opt.iterations = int(cfg.solver_iterations)
+    model.opt.ls_iterations = int(cfg.ls_iterations)
+    model.opt.cone = (mujoco.mjtCone.mjCONE_ELLIPTIC if cfg.cone == "elliptic"
+                      else mujoco.mjtCone.mjCONE_PYRAMIDAL)
+    model.opt.impratio = float(cfg.impratio)
+    model.pair_friction[:, :2] = float(cfg.foot_friction)
+    return model
+
+
+def control(cfg: EnvConfig, data, ref: ML.Frame, action):
+    """PD targets for one control step: the residual ``action`` around ``ref``'s hinge
+    targets, low-passed with the previous targets by ``cfg.ctrl_smoothing``.
+
+    data: mjx.Data (qpos, ctrl of the last step); ref: the reference Frame being tracked;
+    action: (63,) policy output (clipped to [-1, 1] here). -> ctrl (63,).
+    """
+    ctrl = H.pd_targets(data.qpos[7:], ref.local_quats,
+                        cfg.action_scale * jnp.clip(action, -1.0, 1.0),
+                        ref.hinge_vel if cfg.pd_velocity_lead else None)
+    if cfg.ctrl_smoothing > 0:   # static
+        ctrl = (1.0 - cfg.ctrl_smoothing) * ctrl + cfg.ctrl_smoothing * data.ctrl
+    return ctrl.astype(data.ctrl.dtype)
+
+
+_SOLE = H.sole_points(1.0)   # (4 foot bodies, 4 corners, 3) at scale 1
+
+
+def foot_slip(sim: Kinematics, cfg: EnvConfig):
+    """Foot-slip penalty pieces: (mean over the 4 foot boxes of contact * |v_xy|^2 (),
+    contact (4,) float). sim: the humanoid now."""
+    fj = jnp.asarray(H.FOOT_JOINTS)
+    q = sim.quats[fj]                                                    # (4, 4)
+    corners = sim.joints[fj][:, None] + R.quat_rotate(
+        jnp.broadcast_to(q[:, None], (4, 4, 4)), jnp.asarray(_SOLE) * cfg.scale)
+    contact = (jnp.min(corners[..., 2], -1) < cfg.slip_height * cfg.scale).astype(jnp.float32)
+    v2 = jnp.sum(sim.lin_vel[fj, :2] ** 2, -1)
+    return jnp.mean(contact * v2), contact
 
 
 @jax.tree_util.register_dataclass
@@ -384,18 +480,26 @@ def failed(joints, ref_joints, cfg: EnvConfig, w=0.0):
 class TrackingEnv(brax_base.Env):
     """Brax Env: the MJX humanoid tracking a MotionLib's reactor clips, actor-aware."""
 
-    def __init__(self, lib: ML.MotionLib, config: EnvConfig = EnvConfig()):
+    def __init__(self, lib: ML.MotionLib, config: EnvConfig = EnvConfig(), clip_weights=None):
+        """clip_weights: optional (C,) sampling weight per clip of ``lib`` (hard-negative
+        mining, ``motion_lib.sample``'s ``weights``); None: the config's sampling alone."""
         if abs(lib.scale - config.scale) > 1e-6:
             raise ValueError(f"envs/tracking.py: library scale {lib.scale} != config scale "
                              f"{config.scale}")
         self.cfg = config
         self.lib = lib
-        model = H.build_model(config.scale)
-        model.opt.iterations = int(config.solver_iterations)
-        model.opt.ls_iterations = int(config.ls_iterations)
+        model = sim_model(config)
         self.mj_model = model
         self.mx = mjx.put_model(model)
         self.absent_actor = jnp.asarray(ML.absent_actor(1, config.scale)[0])   # (22, 3)
+        self.clip_weights = None
+        if clip_weights is not None:
+            w = np.asarray(clip_weights, np.float32)
+            if w.shape != (lib.num_clips,) or not np.all(np.isfinite(w)) or np.any(w < 0) \
+                    or not np.any(w > 0):
+                raise ValueError(f"envs/tracking.py: clip_weights must be {lib.num_clips} "
+                                 f"finite weights >= 0, not all 0; got shape {w.shape}")
+            self.clip_weights = jnp.asarray(w)
 
     # brax interface ---------------------------------------------------------------------
     @property
@@ -492,7 +596,7 @@ class TrackingEnv(brax_base.Env):
                                                                            axis=-1)),
                        success=jnp.ones(()), fail=zero, mpjpe_mm_per_step=zero,
                        actor_contacts=actor_contacts(sim.joints, true, cfg.contact_distance),
-                       r_phc=zero, w=zero, r_root=zero, action_rate=zero)
+                       r_phc=zero, w=zero, r_root=zero, action_rate=zero, foot_slip=zero)
         return brax_base.State(pipeline_state=data, obs=obs, reward=zero, done=zero,
                                metrics=metrics, info=info)
 
@@ -504,7 +608,7 @@ class TrackingEnv(brax_base.Env):
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
         clip, start = ML.sample(self.lib, k1, self.cfg.start_min_remaining,
-                                self.cfg.sample_by_frames, self.cfg.solo_share)
+                                self.cfg.sample_by_frames, self.cfg.solo_share, self.clip_weights)
         return self.reset_to(k2, clip, start)
 
     def step(self, state: brax_base.State, action) -> brax_base.State:
@@ -513,10 +617,13 @@ class TrackingEnv(brax_base.Env):
         ref = ML.frame(lib, info["clip"], t)
         data = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
-        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats, cfg.action_scale * action,
-                            ref.hinge_vel if cfg.pd_velocity_lead else None)
-        data = data.replace(ctrl=ctrl)
-        data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
+        data = data.replace(ctrl=control(cfg, data, ref, action))
+        if cfg.root_assist > 0:   # static: the training-only assist's target, the ref pelvis
+            data = data.replace(
+                mocap_pos=data.mocap_pos.at[0].set(ref.joints[0].astype(data.mocap_pos.dtype)),
+                mocap_quat=data.mocap_quat.at[0].set(
+                    ref.global_quats[0].astype(data.mocap_quat.dtype)))
+        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mx, d), data)
         power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
         sim = kinematics_of(data, cfg.scale)
         k_noise, k_next = jax.random.split(info["rng"])
@@ -526,6 +633,9 @@ class TrackingEnv(brax_base.Env):
         reward, parts = reward_terms(sim, ref, real, pred, true[0], present, power, cfg)
         rate = action_rate_penalty(action, info["prev_action"])
         reward = reward - cfg.action_rate_weight * rate
+        slip, _ = foot_slip(sim, cfg)
+        if cfg.slip_weight > 0:   # static
+            reward = reward - cfg.slip_weight * slip
 
         mean_d = jnp.mean(jnp.linalg.norm(sim.joints - ref.joints, axis=-1))
         finite = jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
@@ -549,6 +659,7 @@ class TrackingEnv(brax_base.Env):
         metrics.update(tracking_error_mm=1000.0 * mean_d, success=success.astype(jnp.float32),
                        fail=fail.astype(jnp.float32), mpjpe_mm_per_step=1000.0 * mean_d,
                        actor_contacts=actor_contacts(sim.joints, true, cfg.contact_distance),
-                       r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"], action_rate=rate)
+                       r_phc=parts["r_phc"], w=parts["w"], r_root=parts["r_root"], action_rate=rate,
+                       foot_slip=slip)
         return state.replace(pipeline_state=data, obs=obs, reward=reward, done=done,
                              metrics=metrics, info=info)

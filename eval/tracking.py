@@ -26,17 +26,21 @@ from eval import metrics as M
 
 
 def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed: int = 0,
-                mismatch: bool = False, runner=None, return_runner: bool = False):
+                mismatch: bool = False, runner=None, return_runner: bool = False,
+                assist: float = 0.0):
     """Roll the tracker out on every clip of ``lib`` from frame 0.
 
     tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips);
     env_cfg: envs.tracking.EnvConfig (default: the tracker's own, in evaluation mode);
     mismatch: every predicted actor from another clip / time (else the library's own).
-    Returns numpy arrays: sim (C, T, 22, 3) simulated joints, ref (C, T, 22, 3) reference,
+    Returns numpy arrays: sim (C, T, 22, 3) simulated joints, sim_quats (C, T, 22, 4) their
+    global rotations, ref (C, T, 22, 3) reference,
     actor (C, T, 22, 3), valid (C, T) bool (frame inside the clip and before a failure),
     failed (C,) bool, lengths (C,) int, present (C,) bool; T = the longest clip (or max_frames).
     runner / return_runner: reuse the compiled rollout of an earlier call on the same library and
     settings with another tracker of the same architecture (returns ``(rollout, runner)``).
+    assist: the training-only pelvis assist (``EnvConfig.root_assist``) to roll out under (0,
+    the default: none; the training campaign measures success against the assist level).
     """
     from envs import motion_lib as ML
     from envs import tracking as TR
@@ -44,7 +48,7 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     base = env_cfg or TR.EnvConfig(**tracker.env_config)
     cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0, restart_on_done=False,
                               mismatch_prob=1.0 if mismatch else 0.0, collide_prob=0.0,
-                              absent_prob=0.0)
+                              absent_prob=0.0, root_assist=float(assist))
     env = TR.TrackingEnv(lib, cfg)
     lengths = np.asarray(lib.lengths)
     T = int(lengths.max()) if max_frames is None else int(min(lengths.max(), max_frames))
@@ -59,25 +63,27 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
             s, alive = carry
             a = tracker.act(params, s.obs)
             s = jax.vmap(env.step)(s, a)
-            sim = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale).joints)(s.pipeline_state)
+            kin = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale))(s.pipeline_state)
             fr = jax.vmap(ML.frame, (None, 0, None))(lib, clips, t)
             fail = s.metrics["fail"] > 0
             inside = t < lib.lengths
             valid = alive & inside & ~fail
-            return (s, alive & ~(fail & inside)), (sim, fr.joints, fr.actor, valid)
+            return (s, alive & ~(fail & inside)), (kin.joints, kin.quats, fr.joints, fr.actor,
+                                                   valid)
 
-        sim0 = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale).joints)(s0.pipeline_state)
+        kin0 = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale))(s0.pipeline_state)
         fr0 = jax.vmap(ML.frame, (None, 0, None))(lib, clips, 0)
-        (_, alive), (sim, ref, actor, valid) = jax.lax.scan(
+        (_, alive), (sim, quats, ref, actor, valid) = jax.lax.scan(
             body, (s0, jnp.ones(C, bool)), jnp.arange(1, T, dtype=jnp.int32))
         cat = lambda x0, x: jnp.concatenate([x0[None], x], 0).swapaxes(0, 1)  # noqa: E731
-        return (cat(sim0, sim), cat(fr0.joints, ref), cat(fr0.actor, actor),
-                cat(jnp.ones(C, bool), valid), ~alive)
+        return (cat(kin0.joints, sim), cat(kin0.quats, quats), cat(fr0.joints, ref),
+                cat(fr0.actor, actor), cat(jnp.ones(C, bool), valid), ~alive)
 
     runner = runner or jax.jit(run)
-    sim, ref, actor, valid, failed = jax.device_get(
+    sim, quats, ref, actor, valid, failed = jax.device_get(
         runner(tracker.params, jax.random.PRNGKey(seed)))
-    out = dict(sim=np.asarray(sim), ref=np.asarray(ref), actor=np.asarray(actor),
+    out = dict(sim=np.asarray(sim), sim_quats=np.asarray(quats), ref=np.asarray(ref),
+               actor=np.asarray(actor),
                 valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
                 present=np.asarray(lib.present), names=list(lib.names))
     return (out, runner) if return_runner else out

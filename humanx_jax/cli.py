@@ -152,6 +152,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", dest="init_from", default=None,
                    help="start from another tracker's parameters (e.g. fine-tune actor-aware)")
     p.set_defaults(func=_lazy("train.tracker:cmd_train_tracker"))
+    p = tsub.add_parser("campaign", help="the tracker's training as resumable chunks: assist "
+                        "curriculum, held-out evaluation and hard-negative mining per chunk")
+    _config_args(p)
+    p.add_argument("--out", required=True, help="campaign run folder")
+    p.add_argument("--assist", default="0", help="pelvis-assist levels, high to low (e.g. "
+                   "0.5,0.25,0.1,0); a stage moves on once success holds at the next level")
+    p.add_argument("--stage-steps", dest="stage_steps", type=float, default=5e6,
+                   help="env steps at least per assist stage")
+    p.add_argument("--hold", type=float, default=0.8,
+                   help="held-out success (mean over the sets) the next level must hold")
+    p.add_argument("--chunks", type=int, default=1, help="chunks in this call")
+    p.add_argument("--chunk-seconds", dest="chunk_seconds", type=float, default=480.0)
+    p.add_argument("--init-from", dest="init_from", default=None,
+                   help="first chunk starts from this tracker")
+    p.add_argument("--eval-frames", dest="eval_frames", type=int, default=300)
+    p.add_argument("--test-clips", dest="test_clips", type=int, default=16)
+    p.add_argument("--mine", action="store_true", help="hard-negative mining after each chunk")
+    p.add_argument("--mine-boost", dest="mine_boost", type=float, default=4.0)
+    p.set_defaults(func=_lazy("train.campaign:cmd_train_campaign"))
 
     # humanx eval
     p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")

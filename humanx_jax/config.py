@@ -140,6 +140,9 @@ class TrackerConfig:
     synthetic_clips: int = 600
     cmu_dir: str = "../shared/data/cmu/iclone"   # "" or missing folder: synthetic only
     cmu_holdout: tuple[str, ...] = CMU_HOLDOUT   # one trial of each kind, held out for eval
+    # hard-negative mining: a .npy of one sampling weight per training clip (train.campaign
+    # writes RUN/clip_weights.npy from each chunk's per-clip failures); "": none
+    clip_weights: str = ""
     # Brax PPO
     num_envs: int = 2048
     unroll_length: int = 20
@@ -271,7 +274,8 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 # Fields added after checkpoints and result tables were hashed: ``to_dict`` leaves them out while
 # they hold their default, so the dict (and eval/table.py's model keys) of every config that
 # does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
-_OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",))
+_OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
+                    ("tracker", "clip_weights"))
 
 
 def to_dict(cfg) -> dict:

@@ -31,7 +31,7 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
    frame n-1 (as in training, where the observation pairs the humanoid with the actor of its own
    frame); deterministic policy action; ``ctrl = pd_targets(qpos[7:], ref[n], action_scale *
-   clip(action))``; ``SUBSTEPS`` MJX steps (``lax.fori_loop``). The simulated joints are the
+   clip(action))``; ``env_cfg.substeps`` MJX steps (``lax.fori_loop``). The simulated joints are the
    reactor of frame n (in warm-up the humanoid's own standing pose, pelvis at
    ``humanoid.standing_root_height``). ``use_physics=False``: the reactor is the kinematic plan
    frame (the same code path without the tracker; for evaluation against the physics rows).
@@ -208,10 +208,7 @@ class TrackerPhysics:
 
     @cached_property
     def mj_model(self):
-        m = H.build_model(self.scale)
-        m.opt.iterations = int(self.env_cfg.solver_iterations)
-        m.opt.ls_iterations = int(self.env_cfg.ls_iterations)
-        return m
+        return T.sim_model(self.env_cfg)
 
     @cached_property
     def mx(self):
@@ -251,11 +248,8 @@ class TrackerPhysics:
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         action = act(self.networks, tracker_params, obs)
         action = jnp.where(jnp.isfinite(action), action, 0.0)
-        ctrl = H.pd_targets(data.qpos[7:], ref.local_quats,
-                            cfg.action_scale * jnp.clip(action, -1.0, 1.0),
-                            ref.hinge_vel if cfg.pd_velocity_lead else None)
-        data = data.replace(ctrl=ctrl.astype(data.ctrl.dtype))
-        data = jax.lax.fori_loop(0, H.SUBSTEPS, lambda _, d: mjx.step(self.mx, d), data)
+        data = data.replace(ctrl=T.control(cfg, data, ref, action))
+        data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mx, d), data)
         joints = self.joints(data)
         finite = (jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
                   & jnp.all(jnp.isfinite(joints)))

@@ -65,7 +65,12 @@ class Tracker:
 
     @property
     def env_config(self) -> dict:
-        return dict(self.meta.get("env", {}))
+        """The env settings it was trained with, less the training-only pelvis assist
+        (``root_assist`` reads 0: no tracker runs assisted outside its training)."""
+        env = dict(self.meta.get("env", {}))
+        if "root_assist" in env:
+            env["root_assist"] = 0.0
+        return env
 
     def act(self, params, obs):
         """Deterministic action (the tanh of the Gaussian's mean).

@@ -53,7 +53,7 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
         @jax.jit
         def physics(data):
             def body(d, _):
-                d = jax.lax.fori_loop(0, H.SUBSTEPS,
+                d = jax.lax.fori_loop(0, env.cfg.substeps,
                                       lambda _, x: jax.vmap(mjx.step, (None, 0))(env.mx, x), d)
                 return d, ()
             return jax.lax.scan(body, data, (), length=steps)[0]

@@ -314,7 +314,13 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
         print(f"tracker: {train_lib.num_clips} training clips ({train_lib.num_frames} frames), "
               f"{held_lib.num_clips} held out; {jax.local_device_count()} device(s); "
               f"libraries ready after {time.time() - t_start:.0f} s", flush=True)
-    env = TrackingEnv(train_lib, ecfg)
+    weights = None
+    if tc.clip_weights:
+        weights = np.load(tc.clip_weights)
+        if weights.shape != (train_lib.num_clips,):
+            raise ValueError(f"tracker.clip_weights {tc.clip_weights}: {weights.shape[0]} "
+                             f"weights for {train_lib.num_clips} training clips")
+    env = TrackingEnv(train_lib, ecfg, clip_weights=weights)
     eval_env = TrackingEnv(held_lib, dataclasses.replace(ecfg, eval_mode=True, mismatch_prob=0.0))
     per_step = steps_per_epoch(tc)
     epoch = max(per_step, int(round(tc.epoch_steps / per_step)) * per_step)
