@@ -57,7 +57,7 @@ import mujoco
 import numpy as np
 
 from envs import h1
-from envs import humanoid as H
+from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
 from humanx_jax.motion import MotionFormatError
 
@@ -347,14 +347,12 @@ def forward_kinematics(kin: Kinematics, root_pos, root_rot, hinges):
 
 def quat_from_matrix(m):
     """(w, x, y, z) unit quaternion of a rotation matrix, w >= 0. m: (..., 3, 3) -> (..., 4)."""
-    from humanx_jax import rotations as R
     q = R.matrix_to_quat(m)
     return q * jnp.where(q[..., :1] < 0, -1.0, 1.0)
 
 
 def matrix_from_quat(q):
     """Rotation matrix of (w, x, y, z) quaternions. q: (..., 4) -> (..., 3, 3)."""
-    from humanx_jax import rotations as R
     return R.quat_to_matrix(R.quat_normalize(jnp.asarray(q)))
 
 
@@ -448,7 +446,7 @@ def robot_segment_lengths(kin: Kinematics) -> np.ndarray:
                   + np.linalg.norm(p[_MIRROR_KP[b]] - p[_MIRROR_KP[a]], axis=-1))
 
 
-def targets(joints, scale, center, kin: Kinematics | None = None, scaling: str = "height"):
+def targets(joints, scale, center, kin: Kinematics | None = None, scaling: str = "bones"):
     """The scaled person the robot is fitted to (every joint, though 13 are keypoints).
 
     ``scaling="height"``: ``scale * (joints - center) + center``, one factor for everything.
@@ -470,9 +468,10 @@ def targets(joints, scale, center, kin: Kinematics | None = None, scaling: str =
         t = scale * (j - c) + c
     else:
         kin = default_kinematics() if kin is None else kin
-        ratio = jnp.asarray(robot_segment_lengths(kin), dt) / _segment_lengths(j)    # (6,)
-        s_leg = (ratio[1] * _segment_lengths(j)[1] + ratio[2] * _segment_lengths(j)[2]) / \
-            (_segment_lengths(j)[1] + _segment_lengths(j)[2])
+        robot = jnp.asarray(robot_segment_lengths(kin), dt)                       # (6,)
+        person = _segment_lengths(j)                                              # (6,)
+        ratio = robot / person
+        s_leg = (robot[1] + robot[2]) / (person[1] + person[2])
         k = jnp.where(JOINT_SEGMENT >= 0, ratio[jnp.maximum(JOINT_SEGMENT, 0)], scale)  # (22,)
         par = np.maximum(np.asarray(S.PARENTS), 0)
         bone = (j - j[:, par]) * k[:, None]                                      # (T, 22, 3)
@@ -627,8 +626,11 @@ def retarget(joints, kin: Kinematics | None = None, config: RetargetConfig = Ret
 
     joints: (T, 22, 3) float32, Z up, metres, floor at z = 0 (the project convention).
     kin: robot arrays (default :func:`default_kinematics`).
-    scale: () robot/person scale (default :func:`scale_for` of the clip).
+    scale: () robot/person height scale (default :func:`scale_for` of the clip; with
+        ``config.scaling="bones"`` it scales only the toes, the segments take their own ratios).
     center: (2,) ground point the scaling keeps fixed (default the first frame's pelvis xy).
+    The floor lift comes from the clip's own ankle heights (:func:`targets`): give clips of a
+    second or more; a single frame has its ankles put at the robot's standing ankle height.
     heading: (T,) body heading yaw (rad; default ``skeleton.heading_yaw(joints)``).
     Returns :class:`Retargeted`; hinges always inside the joint ranges.
     """

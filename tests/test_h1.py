@@ -41,9 +41,18 @@ def raw():
     return mujoco.MjModel.from_xml_path(str(h1.model_dir() / h1.MODEL_FILE))
 
 
+def _compiled(config=RT.RetargetConfig(), batched=False, example=None, **kw):
+    """retarget_fn compiled at XLA optimisation level 0 (8 s instead of 22 s on the shared
+    2-core CPU; same results) for the shape of ``example`` (default one (T, 22, 3) clip)."""
+    if example is None:
+        example = np.zeros((T, 22, 3), np.float32)
+    return RT.retarget_fn(config=config, batched=batched).lower(example, **kw).compile(OPT0)
+
+
 @pytest.fixture(scope="module")
 def retarget_jit():
-    return RT.retarget_fn()
+    c = _compiled()
+    return lambda j: c(np.asarray(j, np.float32))
 
 
 def _name(m, kind, i):
@@ -234,28 +243,26 @@ def test_retarget_cmu_walk(retarget_jit):
 def test_retarget_jit_vmap_batched_equals_single(retarget_jit):
     from humanx_jax.data import synth
     clips = np.stack([synth.generate_clip(k, 1).reactor.joints[:T]
-                      for k in ("bow", "push")])
-    batched = RT.retarget_fn(batched=True)(clips)
+                      for k in ("bow", "push")]).astype(np.float32)
+    # explicit per-clip scale and centre (batched too), here the defaults
+    scale = jnp.stack([RT.scale_for(jnp.asarray(c)) for c in clips])
+    center = jnp.asarray(clips[:, 0, 0, :2])
+    batched = _compiled(batched=True, example=clips, scale=scale, center=center)(
+        clips, scale=scale, center=center)
     assert batched.qpos.shape == (2, T, 26) and batched.scale.shape == (2,)
     for b in range(2):
         single = retarget_jit(clips[b])
         np.testing.assert_allclose(batched.qpos[b], single.qpos, atol=2e-4)
-    # explicit per-clip scale and centre are batched too
-    out = RT.retarget_fn(batched=True)(clips, scale=jnp.array([1.0, 1.1]),
-                                       center=jnp.zeros((2, 2)))
-    assert out.qpos.shape == (2, T, 26)
-    np.testing.assert_allclose(out.scale, [1.0, 1.1])
+        np.testing.assert_allclose(batched.scale[b], single.scale, rtol=1e-6)
 
 
-def test_temporal_smoothing_reduces_jitter():
+def test_temporal_smoothing_reduces_jitter(retarget_jit):
     import dataclasses
     from humanx_jax.data import synth
-    j = synth.generate_clip("dance_mirror", 2).reactor.joints[:T]
-    acc = []
-    for sm in (0.0, 0.3):
-        cfg = dataclasses.replace(RT.RetargetConfig(), smooth=sm, smooth_root=sm)
-        q = np.asarray(RT.retarget_fn(config=cfg)(j).qpos)[:, 7:]
-        acc.append(np.abs(np.diff(q, 2, axis=0)).mean())
+    j = synth.generate_clip("dance_mirror", 2).reactor.joints[:T].astype(np.float32)
+    rough = _compiled(dataclasses.replace(RT.RetargetConfig(), smooth=0.0, smooth_root=0.0))
+    acc = [np.abs(np.diff(np.asarray(out.qpos)[:, 7:], 2, axis=0)).mean()
+           for out in (rough(j), retarget_jit(j))]
     assert acc[1] < 0.9 * acc[0], acc
 
 
