@@ -27,6 +27,7 @@ adds a standing reference held by the tracker (the creep of a planted foot).
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import time
 from pathlib import Path
@@ -116,6 +117,20 @@ def standing_library(frames: int = 150, scale: float = 1.0):
     return ML.from_motions([ML.standing_motion(frames, scale)], scale)
 
 
+class ZeroPolicy:
+    """A stand-in tracker whose action is always 0: PD on the reference alone (what the
+    physics does without a policy). Takes the env settings of ``like`` (a loaded Tracker)."""
+
+    def __init__(self, like):
+        self.env_config, self.params = like.env_config, None
+
+    def act(self, params, obs):
+        """obs: (..., obs_size) -> (..., 63) zeros."""
+        import jax.numpy as jnp
+        from envs import humanoid as H
+        return jnp.zeros(obs.shape[:-1] + (H.NUM_ACTUATORS,), obs.dtype)
+
+
 def run(tracker, lib, env_over: dict, frames: int) -> dict:
     """Track ``lib`` (whole clips, evaluation rule) with the env changed by ``env_over`` and
     return :func:`breakdown` plus success and MPJPE."""
@@ -153,6 +168,10 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=150)
     ap.add_argument("--set", action="append", default=[], help="variant: k=v[,k=v] env fields")
     ap.add_argument("--standing", action="store_true")
+    ap.add_argument("--zero-policy", dest="zero_policy", action="store_true",
+                    help="also PD on the reference alone (action 0): the physics without a policy")
+    ap.add_argument("--no-test", dest="no_test", action="store_true",
+                    help="skip the built-in test clips (with --standing: the standing clip only)")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     import humanx_jax
@@ -164,9 +183,12 @@ def main(argv=None) -> int:
     scale = float(tracker.env_config.get("scale", 1.0))
     clips = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed)
     test = [c for c in clips if synth.split_of(c) == "test"][:args.clips]
-    libs = {"synthetic_test": ML.from_interactions(test, scale)}
+    libs = {} if args.no_test else {"synthetic_test": ML.from_interactions(test, scale)}
     if args.standing:
         libs["standing"] = standing_library(args.frames, scale)
+    policies = {"policy": tracker}
+    if args.zero_policy:
+        policies["PD only"] = ZeroPolicy(tracker)
     variants = {"as trained": {}}
     for item in args.set:
         variants[item] = {k: _value(v) for k, _, v in (kv.partition("=") for kv in
@@ -176,9 +198,10 @@ def main(argv=None) -> int:
     print(f"{'set':15s} {'variant':40s} " + " ".join(f"{c:>10s}" for c in cols)
           + "  label_mis  success  MPJPE  ref_skate   s", flush=True)
     for set_name, lib in libs.items():
-        for name, over in variants.items():
+        for (pname, pol), (vname, over) in itertools.product(policies.items(), variants.items()):
             t0 = time.time()
-            r = run(tracker, lib, over, args.frames)
+            r = run(pol, lib, over, args.frames)
+            name = vname if pname == "policy" else f"{pname}: {vname}"
             r.update(set=set_name, variant=name, seconds=round(time.time() - t0, 1))
             res.append(r)
             print(f"{set_name:15s} {name[:40]:40s} " + " ".join(f"{r[c]:10.2f}" for c in cols)

@@ -173,18 +173,20 @@ def summary_line(name: str, set_name: str, r: dict) -> str:
 
 
 def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5,
-             progress: bool = False) -> dict:
+             progress: bool = False, env_over: dict | None = None) -> dict:
     """tracking_metrics of each named tracker on each named set of :func:`evaluation_sets`.
     Trackers of one architecture and env config share a compile per set (the reward, the only
     place the actor-aware flag acts, is not used here). progress: print each result as it is
-    done (a whole evaluation takes minutes on a CPU)."""
+    done (a whole evaluation takes minutes on a CPU). env_over: EnvConfig fields changed for
+    every tracker (e.g. ``{"ctrl_smoothing": 0.5}``; run-time settings only)."""
     from envs import tracking as TR
 
     res = {name: {} for name in trackers}
     for set_name, (lib, opts) in sets.items():
         runners = {}
         for name, tracker in trackers.items():
-            ecfg = TR.EnvConfig(**{**tracker.env_config, "actor_aware": False})
+            ecfg = TR.EnvConfig(**{**tracker.env_config, **(env_over or {}),
+                                   "actor_aware": False})
             key = (_architecture(tracker), repr(ecfg))   # JSON-read fields may be lists
             t0 = time.time()
             roll, runners[key] = track_clips(tracker, lib, ecfg, max_frames,
@@ -210,6 +212,8 @@ def main(argv=None) -> int:
     import argparse
     import json
 
+    import yaml
+
     from humanx_jax.config import load_config
     from humanx_jax.policy import load_tracker
 
@@ -221,7 +225,10 @@ def main(argv=None) -> int:
     ap.add_argument("--max-frames", dest="max_frames", type=int, default=None)
     ap.add_argument("--test-clips", dest="test_clips", type=int, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
+                    help="change a run-time env setting of every tracker (e.g. ctrl_smoothing=0.5)")
     args = ap.parse_args(argv)
+    env_over = {k: yaml.safe_load(v) for k, _, v in (e.partition("=") for e in args.env)}
     trackers = {}
     for item in args.trackers:
         name, _, path = item.rpartition("=")
@@ -231,7 +238,7 @@ def main(argv=None) -> int:
     sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
     print(f"evaluating {len(trackers)} tracker(s) on {', '.join(sets)} "
           f"(one compile per set and architecture)", flush=True)
-    res = evaluate(trackers, sets, args.max_frames, progress=True)
+    res = evaluate(trackers, sets, args.max_frames, progress=True, env_over=env_over)
     for name, tr in trackers.items():
         res[name]["tracker"] = dict(env_steps=tr.meta.get("env_steps"),
                                     actor_aware=tr.env_config.get("actor_aware"))

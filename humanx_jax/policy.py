@@ -119,6 +119,18 @@ def save_tracker(directory, step: int, params, meta: dict, max_to_keep: int | No
                      max_to_keep=max_to_keep)
 
 
+def save_with_env(src, dst, **env) -> Path:
+    """Copy the tracker checkpoint ``src`` (its newest step) to ``dst`` with its env settings
+    changed by ``env`` (``envs.tracking.EnvConfig`` fields that act at run time, e.g.
+    ``ctrl_smoothing``); the networks are unchanged and the meta records what changed under
+    ``env_changed``. How the shipped tracker got its PD-target smoothing (benchmarks/NOTES.md)."""
+    trk = load_tracker(src)
+    meta = dict(trk.meta)
+    meta["env"] = {**meta.get("env", {}), **env}
+    meta["env_changed"] = {**meta.get("env_changed", {}), **env}
+    return save_tracker(dst, int(meta.get("env_steps", 0)), trk.params, meta)
+
+
 def load_tracker(directory, step: int | None = None) -> Tracker:
     """A :class:`Tracker` from a tracker checkpoint folder (training ``policy/`` or shipped)."""
     directory = Path(directory)
