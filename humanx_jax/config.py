@@ -36,6 +36,9 @@ class DataConfig:
     path: str = ""               # dataset root (not used for synthetic)
     synthetic_n: int = 600       # clips generated for the built-in set
     synthetic_seed: int = 0
+    # 1: the first built-in set (what the shipped checkpoints were trained and evaluated on);
+    # 2: lively people and locomotion-rich kinds (issue 25, data/synth_locomotion.py)
+    synthetic_version: int = 1
     cache_dir: str = "runs/data"
 
 
@@ -96,6 +99,9 @@ class PlannerTrainConfig:
     seed: int = 0
     out_dir: str = "runs/planner"
     devices: int = 0             # data-parallel over this many local devices (0: all of them)
+    # depth-camera noise on the actor's history features (data/noise.py): None/false: off;
+    # true: data.noise.CameraNoise's defaults; a mapping: CameraNoise fields over them
+    actor_noise: Any = None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -275,7 +281,8 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 # they hold their default, so the dict (and eval/table.py's model keys) of every config that
 # does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
 _OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
-                    ("tracker", "clip_weights"))
+                    ("tracker", "clip_weights"), ("data", "synthetic_version"),
+                    ("planner_train", "actor_noise"))
 
 
 def to_dict(cfg) -> dict:

@@ -82,7 +82,8 @@ def load_clips(cfg: Config, data_dir=None):
         raise ValueError(f"dataset {cfg.data.dataset!r}: pass --data with the converted folder")
     from humanx_jax.data import synth
 
-    clips = synth.generate_dataset(cfg.data.synthetic_n, cfg.data.synthetic_seed)
+    clips = synth.generate_dataset(cfg.data.synthetic_n, cfg.data.synthetic_seed,
+                                   cfg.data.synthetic_version)
     train = [c for c in clips if synth.split_of(c) == "train"]
     val = [c for c in clips if synth.split_of(c) == "val"]
     return train, val
@@ -159,14 +160,15 @@ def compute_stats(planner: Planner, sampler, batches: int = 8):
             "std": np.asarray(stats["std"], np.float32)}
 
 
-def make_sampler(clips, text_index, text_table, h, k, n_windows, batch, seed):
-    """A data.windows.WindowSampler over ``clips`` whose text slot holds the clip's embeddings."""
+def make_sampler(clips, text_index, text_table, h, k, n_windows, batch, seed, actor_noise=None):
+    """A data.windows.WindowSampler over ``clips`` whose text slot holds the clip's embeddings
+    (and, with ``actor_noise`` (a ``data.noise.CameraNoise``), each batch's ``actor_obs``)."""
     ds = windows_lib.DatasetArrays.from_interactions(clips)
     none_row = len(text_table) - 1
     rows = np.array([text_index[t] for t in ds.text_table] + [none_row], np.int64)
     return windows_lib.WindowSampler(ds, h, k, n_windows, batch, seed, split=None,
                                      text_embed=lambda tidx: text_table[rows[tidx]],
-                                     text_dim=text_table.shape[1])
+                                     text_dim=text_table.shape[1], actor_noise=actor_noise)
 
 
 # ----------------------------------------------------------------------------- devices
@@ -270,11 +272,13 @@ def make_optimizer(cfg: Config):
 def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None):
     """Step over one span of N windows, jit-compiled with explicit shardings on ``mesh``.
 
-    ``step(train_state, stats, reactor, actor, text, has_text, rng, rollout)``: train_state
-    and stats replicated, the batch arrays (B, ...) split along B over the mesh's ``"data"``
-    axis, rng (2,) replicated; ``rollout`` (bool) picks one of two compiled variants (phase 1
-    skips the rollout). Returns (new train_state, mean metrics), both replicated. ``mesh``
-    defaults to a one-device mesh.
+    ``step(train_state, stats, reactor, actor, text, has_text, rng, rollout, actor_obs=None)``:
+    train_state and stats replicated, the batch arrays (B, ...) split along B over the mesh's
+    ``"data"`` axis, rng (2,) replicated; ``rollout`` (bool) picks one of two compiled variants
+    (phase 1 skips the rollout). ``actor_obs`` (B, h+N*k, 22, 3): the actor as observed (the
+    depth-camera augmentation, ``planner_train.actor_noise``), used for the history features
+    only; targets keep the clean ``actor``; None: ``actor``. Returns (new train_state, mean
+    metrics), both replicated. ``mesh`` defaults to a one-device mesh.
     """
     h, k = planner.h, planner.k
     n_win = cfg.planner_train.windows
@@ -289,8 +293,8 @@ def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None)
         pred = planner.apply(params, z_t, hist_n, t, text, mask)
         return planner_loss(pred, target_n, hist_n, stats, lcfg, rcfg)
 
-    def group(train_state, stats, reactor, actor, text, has_text, rng, rollout: bool):
-        """reactor, actor: (B, h+N*k, 22, 3); text: (B, E); has_text: (B,)."""
+    def group(train_state, stats, reactor, actor, text, has_text, rng, actor_obs, rollout: bool):
+        """reactor, actor, actor_obs: (B, h+N*k, 22, 3); text: (B, E); has_text: (B,)."""
         rot = ik.rotations_from_positions(reactor)
         b = reactor.shape[0]
 
@@ -298,6 +302,7 @@ def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None)
             params, ema, opt_state, it, hist_r, hist_q, rng = carry
             start = i * k
             a_win = jax.lax.dynamic_slice_in_dim(actor, start, h + k, axis=1)
+            a_obs = jax.lax.dynamic_slice_in_dim(actor_obs, start, h + k, axis=1)
             r_fut = jax.lax.dynamic_slice_in_dim(reactor, start + h, k, axis=1)
             q_fut = jax.lax.dynamic_slice_in_dim(rot, start + h, k, axis=1)
             r_win = jnp.concatenate([hist_r, r_fut], axis=1)
@@ -308,7 +313,7 @@ def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None)
             # is (as DART-style scheduled training does). Re-canonicalising the raw ground-truth
             # future against a drifted rollout would put a jump into the target instead, and
             # that feedback made training diverge.
-            z, tr = rep.canonicalise(r_win, a_win, q_win, rcfg)
+            z, tr = rep.canonicalise(r_win, a_obs, q_win, rcfg)
             r_gt = jax.lax.dynamic_slice_in_dim(reactor, start, h + k, axis=1)
             q_gt = jax.lax.dynamic_slice_in_dim(rot, start, h + k, axis=1)
             z_gt, _ = rep.canonicalise(r_gt, a_win, q_gt, rcfg)
@@ -355,12 +360,15 @@ def make_group_step(planner: Planner, tx, cfg: Config, mesh: Mesh | None = None)
 
     mesh = make_mesh(1) if mesh is None else mesh
     batch_s, rep_s = mesh_shardings(mesh)
-    in_shardings = (rep_s, rep_s, batch_s, batch_s, batch_s, batch_s, rep_s)
+    in_shardings = (rep_s, rep_s, batch_s, batch_s, batch_s, batch_s, rep_s, batch_s)
     variants = {r: jax.jit(functools.partial(group, rollout=r), in_shardings=in_shardings,
                            out_shardings=(rep_s, rep_s)) for r in (False, True)}
 
-    def step(train_state, stats, reactor, actor, text, has_text, rng, rollout: bool):
-        return variants[bool(rollout)](train_state, stats, reactor, actor, text, has_text, rng)
+    def step(train_state, stats, reactor, actor, text, has_text, rng, rollout: bool,
+             actor_obs=None):
+        obs = actor if actor_obs is None else actor_obs
+        return variants[bool(rollout)](train_state, stats, reactor, actor, text, has_text, rng,
+                                       obs)
 
     step.variants = variants
     return step
@@ -500,7 +508,11 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         raise ValueError(f"text encoder gives {text_table.shape[1]}-dim embeddings but "
                          f"denoiser.text_dim is {cfg.denoiser.text_dim}")
     span = h + n_win * k
-    data = make_sampler(train_clips, text_index, text_table, h, k, n_win, tc.batch, tc.seed)
+    from humanx_jax.data.noise import camera_noise
+
+    actor_noise = camera_noise(tc.actor_noise)
+    data = make_sampler(train_clips, text_index, text_table, h, k, n_win, tc.batch, tc.seed,
+                        actor_noise=actor_noise)
     val_batch = min(64, max(tc.batch, 8))
     val_data = make_sampler(val_clips or train_clips, text_index, text_table, h, k, n_win,
                             val_batch, tc.seed + 1)
@@ -532,6 +544,12 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         return (b["reactor"], b["actor"], b["text"],
                 (b["text_index"] >= 0).astype(np.float32))
 
+    def train_arrays(b):  # + the observed actor when the camera-noise augmentation is on
+        return unpack(b) + ((b["actor_obs"],) if "actor_obs" in b else ())
+
+    def obs(arrays):
+        return arrays[4] if len(arrays) > 4 else None
+
     def save(step_):
         ckpt.save(ckpt_dir, step_, pack_train_state(train_state, rng, stats), meta)
 
@@ -551,20 +569,22 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     try:
         it = start_step
         while it < total and not stop["flag"]:
-            batch_arrays = shard_batch(unpack(data.batch(it // n_win)), mesh)
+            batch_arrays = shard_batch(train_arrays(data.batch(it // n_win)), mesh)
             rollout = (it + n_win) > tc.phase_steps[0]
             rng, sk = jax.random.split(rng)
             variant = "rollout" if rollout else "supervised"
             if variant not in meter.compile_s:  # first call: compile + one group, timed apart
                 meter.pause(train_state, it)
                 t0 = time.perf_counter()
-                train_state, m = group_step(train_state, stats, *batch_arrays, sk, rollout=rollout)
+                train_state, m = group_step(train_state, stats, *batch_arrays[:4], sk,
+                                            rollout=rollout, actor_obs=obs(batch_arrays))
                 jax.block_until_ready(train_state)
                 meter.compile_s[variant] = time.perf_counter() - t0
                 prev, it = it, it + n_win
                 meter.resume(it)
             else:
-                train_state, m = group_step(train_state, stats, *batch_arrays, sk, rollout=rollout)
+                train_state, m = group_step(train_state, stats, *batch_arrays[:4], sk,
+                                            rollout=rollout, actor_obs=obs(batch_arrays))
                 prev, it = it, it + n_win  # the step adds n_win; no device sync per group
                 # At most two groups in flight: the host builds the next batch while the
                 # devices run this one, and queued inputs cannot pile up on the devices.

@@ -1845,10 +1845,10 @@ def _kind_rng(kind: str, seed: int, attempt: int):
         [int(seed) & 0xFFFFFFFF, zlib.crc32(kind.encode()), attempt]))
 
 
-def _build(kind: str, seed: int, attempt: int):
+def _build(kind: str, seed: int, attempt: int, version: int = 1):
     """One generation try: (scene, hand, [(joints, global rots, scale)] x2, texts, info, rng)."""
     rng = _kind_rng(kind, seed, attempt)
-    sc = _Scene(rng, kind)
+    sc = _Scene(rng, kind) if version == 1 else _locomotion().LivelyScene(rng, kind)
     hand = "left" if rng.random() < 0.3 else "right"
     world_yaw = rng.uniform(-np.pi, np.pi)
     world_off = rng.uniform(-2.0, 2.0, size=2)
@@ -1871,20 +1871,26 @@ def _build(kind: str, seed: int, attempt: int):
     return sc, hand, people, texts, info, rng
 
 
-def generate_clip_info(kind: str, seed: int) -> tuple[Interaction, dict]:
+def generate_clip_info(kind: str, seed: int, version: int = 1) -> tuple[Interaction, dict]:
     """One clip of ``kind`` from ``seed`` plus generation details.
 
     Returns (Interaction, info) with info keys: kind, seed, hand ("right"/"left"), heights
     (actor, reactor) in m, delay (s), mode (how they came together), contact ((T,) bool: the
     interaction frames, e.g. hands clasped), attempts (generation tries that passed the physical
-    checks at the last one), key_frame (int, the middle contact frame).
+    checks at the last one), key_frame (int, the middle contact frame). version: 1 (the first
+    set) or 2 (lively people and the locomotion kinds of :mod:`synth_locomotion`, which are
+    made in version 2's style whatever ``version`` says).
     """
+    if kind not in _KIND_FN or version != 1:
+        version = 2 if kind in _locomotion().KIND_FN else _version(version)
     if kind not in _KIND_FN:
         raise ValueError(f"unknown synthetic kind {kind!r}; expected one of {', '.join(KINDS)}")
     reason = None
     for attempt in range(_MAX_ATTEMPTS):
-        sc, hand, people, texts, info, rng = _build(kind, seed, attempt)
+        sc, hand, people, texts, info, rng = _build(kind, seed, attempt, version)
         reason = _check(kind, people[0][0], people[1][0], info)
+        if reason is None and version != 1:
+            reason = _locomotion().check(kind, people, info)
         if reason is None:
             break
     else:
@@ -1909,21 +1915,24 @@ def generate_clip_info(kind: str, seed: int) -> tuple[Interaction, dict]:
     return inter, out
 
 
-def generate_clip(kind: str, seed: int) -> Interaction:
+def generate_clip(kind: str, seed: int, version: int = 1) -> Interaction:
     """One synthetic two-person clip of ``kind`` (one of :data:`KINDS`), deterministic in
     ``seed``. Actor and reactor joints (T, 22, 3) float32, local rotations (T, 22, 4), 30 fps,
     4-8 s, three text descriptions; named ``"<kind>-<seed>"``."""
-    return generate_clip_info(kind, seed)[0]
+    return generate_clip_info(kind, seed, version)[0]
 
 
-def generate_dataset(n: int, seed: int = 0) -> list[Interaction]:
+def generate_dataset(n: int, seed: int = 0, version: int = 1) -> list[Interaction]:
     """``n`` clips; clip i has kind ``KINDS[i % len(KINDS)]`` and seed ``clip_seed(seed, i)``,
-    and is named ``"<i:05d>-<kind>-<clip seed>"`` (see :func:`kind_of`, :func:`split_of`)."""
+    and is named ``"<i:05d>-<kind>-<clip seed>"`` (see :func:`kind_of`, :func:`split_of`).
+    version 2 (config ``data.synthetic_version``): kinds from ``synth_locomotion.kind_cycle()``
+    made in its lively style; version 1 (the default) is the first set, unchanged."""
     out = []
+    kinds = dataset_kinds(version)
     for i in range(int(n)):
-        kind = KINDS[i % len(KINDS)]
+        kind = kinds[i % len(kinds)]
         cs = clip_seed(seed, i)
-        clip = generate_clip(kind, cs)
+        clip = generate_clip(kind, cs, version)
         clip.name = f"{i:05d}-{kind}-{cs}"
         clip.actor.name = clip.reactor.name = clip.name
         out.append(clip)
@@ -1953,12 +1962,13 @@ def kind_of(clip) -> str:
     """The kind of a synthetic clip (Interaction or name)."""
     name = clip.name if isinstance(clip, Interaction) else str(clip)
     for part in name.split("-"):
-        if part in _KIND_FN:
+        if part in _KIND_FN or part in _locomotion().KIND_FN:
             return part
     raise ValueError(f"kind_of: {name!r} is not a synthetic clip name")
 
 
-def write_dataset(out_dir, n: int, seed: int = 0, progress: bool = True) -> Path:
+def write_dataset(out_dir, n: int, seed: int = 0, progress: bool = True,
+                  version: int = 1) -> Path:
     """Write ``n`` clips to ``out_dir/clips/<name>.npz`` and ``out_dir/index.json``.
 
     index.json: ``{"generator": ..., "seed", "n", "fps", "clips": [{"name", "kind", "split",
@@ -1971,10 +1981,11 @@ def write_dataset(out_dir, n: int, seed: int = 0, progress: bool = True) -> Path
         from tqdm import tqdm
         bar = tqdm(total=int(n), desc="synth", unit="clip")
     items = []
+    kinds = dataset_kinds(version)
     for i in range(int(n)):
-        kind = KINDS[i % len(KINDS)]
+        kind = kinds[i % len(kinds)]
         cs = clip_seed(seed, i)
-        clip = generate_clip(kind, cs)
+        clip = generate_clip(kind, cs, version)
         clip.name = f"{i:05d}-{kind}-{cs}"
         clip.actor.name = clip.reactor.name = clip.name
         save_npz(out / "clips" / f"{clip.name}.npz", clip)
@@ -1985,7 +1996,9 @@ def write_dataset(out_dir, n: int, seed: int = 0, progress: bool = True) -> Path
     if bar is not None:
         bar.close()
     index = {"generator": "humanx_jax.data.synth", "seed": int(seed), "n": int(n), "fps": FPS,
-             "kinds": list(KINDS), "clips": items}
+             "kinds": list(kinds), "clips": items}
+    if version != 1:
+        index["version"] = int(version)
     text = json.dumps(index, indent=1)
 
     def _write(tmp):
@@ -2028,10 +2041,41 @@ def dataset_report(clips) -> dict:
         for key in (k, "all"):
             rows.setdefault(key, []).append((c.num_frames, sk, low, dist))
     out = {}
-    for key in [k for k in KINDS if k in rows] + ["all"]:
+    for key in [k for k in _KIND_FN if k in rows] + ["all"]:
         r = rows[key]
         a = np.array(r, np.float64)
         out[key] = {"count": len(r), "mean_frames": float(a[:, 0].mean()),
                     "skating_mm": float(a[:, 1].mean()), "lowest_foot_mm": float(a[:, 2].min()),
                     "min_partner_distance_m": float(a[:, 3].min())}
     return out
+
+
+# ------------------------------------------------------------------------------------------
+# Version 2: lively people and locomotion-rich kinds (issue 25), in synth_locomotion.py. It
+# builds on this module, so it is imported (and its kinds registered) on first use.
+# ------------------------------------------------------------------------------------------
+
+VERSIONS = (1, 2)
+_LOCO = None
+
+
+def _locomotion():
+    global _LOCO, FACE_TO_FACE
+    if _LOCO is None:
+        from humanx_jax.data import synth_locomotion as loco
+
+        _KIND_FN.update(loco.KIND_FN)
+        FACE_TO_FACE = FACE_TO_FACE | loco.FACE_TO_FACE
+        _LOCO = loco
+    return _LOCO
+
+
+def _version(version) -> int:
+    if int(version) not in VERSIONS:
+        raise ValueError(f"synthetic set version {version!r}: expected one of {VERSIONS}")
+    return int(version)
+
+
+def dataset_kinds(version: int = 1) -> tuple[str, ...]:
+    """The kinds of a dataset's clips in order (clip i: ``[i % len]``) for a set version."""
+    return KINDS if _version(version) == 1 else _locomotion().kind_cycle()

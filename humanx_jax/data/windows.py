@@ -214,12 +214,17 @@ class WindowSampler:
 
     text_embed: optional callable (B,) int64 text indices (-1 = none) -> (B, text_dim) array,
     e.g. a lookup in a precomputed embedding table.
+
+    actor_noise: optional :class:`humanx_jax.data.noise.CameraNoise`; each batch then also has
+    ``actor_obs`` (B, S, 22, 3) float32, the actor as a depth camera would deliver it (jitter,
+    missing hands and feet filled, dropped frames repeated; ``data.noise.noisy_actor``), drawn
+    from (seed, step) like the rest of the batch. ``actor`` stays the clean ground truth.
     """
 
     def __init__(self, dataset: DatasetArrays, h: int = 20, k: int = 40, n_windows: int = 1,
                  batch: int = 64, seed: int = 0, split: str | Sequence[str] | None = "train",
                  stride: int | None = None, text_embed: Callable | None = None,
-                 text_dim: int = 0):
+                 text_dim: int = 0, actor_noise=None):
         if h < 1 or k < 1 or n_windows < 1 or batch < 1:
             raise ValueError(f"WindowSampler: h, k, n_windows, batch must be >= 1, got "
                              f"{h}, {k}, {n_windows}, {batch}")
@@ -229,6 +234,7 @@ class WindowSampler:
         self.seed = int(seed)
         self.text_embed = text_embed
         self.text_dim = int(text_dim)
+        self.actor_noise = actor_noise
         clips = dataset.clip_ids(split)
         lengths = dataset.lengths[clips]
         ci, starts = window_starts(lengths, self.span, stride or k)
@@ -275,9 +281,15 @@ class WindowSampler:
                                  f"{len(sel)} samples")
         else:
             text = np.zeros((len(sel), self.text_dim), np.float32)
-        return {"reactor": ds.reactor[frames], "actor": ds.actor[frames],
-                "reactor_rot": ds.reactor_rot[frames], "text_index": tidx, "text": text,
-                "clip": clip.astype(np.int64), "start": start.astype(np.int64)}
+        out = {"reactor": ds.reactor[frames], "actor": ds.actor[frames],
+               "reactor_rot": ds.reactor_rot[frames], "text_index": tidx, "text": text,
+               "clip": clip.astype(np.int64), "start": start.astype(np.int64)}
+        if self.actor_noise is not None:
+            from humanx_jax.data import noise
+
+            out["actor_obs"] = noise.noisy_actor(
+                out["actor"], np.random.default_rng([self.seed, int(step), 2]), self.actor_noise)
+        return out
 
     def __iter__(self):
         step = 0
