@@ -11,7 +11,8 @@ What it measures (one table, also written as JSON with ``--json``):
   frames already covered and the padding of clips shorter than a window are not counted), each
   window retargeted from a cold start, all windows in one ``jit(vmap(retarget))`` call. Mean and
   95th percentile keypoint error after scaling (m; distance to the scaled human keypoints,
-  see envs/retarget.py), per keypoint, joint-limit violations, foot height and skating;
+  see envs/retarget.py), per keypoint, joint-limit violations, foot height and skating (and
+  the scaled person's own skating by the same rule, for reference);
 - throughput: frames/s of that batched call after compilation (best of ``--repeats``), on
   whatever backend JAX runs on. ``--batch B`` times B windows instead of the CMU set (the
   windows repeated; for the GPU bar, e.g. ``--batch 4096``); 0 times the CMU set itself;
@@ -75,6 +76,22 @@ def make_windows(clips, window: int):
     return (np.stack(out).astype(np.float32), np.stack(mask), np.array(owner))
 
 
+def target_skate(tj, mask, fps: float = 30.0, contact_height: float = 0.03) -> float:
+    """The scaled person's own foot skating, measured like RT.foot_metrics' robot skating: mean
+    ground speed (m/s) of each foot's ankle-toe midpoint over consecutive frames where the
+    lower of its heel (ankle over the robot's standing ankle height) and toe (over its 10th
+    percentile) is within ``contact_height``. tj: (T, 22, 3) targets; mask: (T,) counted."""
+    from envs import retarget as RT
+    tj, mask = np.asarray(tj)[mask], None
+    heel = tj[:, [7, 8], 2] - RT.robot_ankle_height(RT.default_model())
+    toe = tj[:, [10, 11], 2] - np.percentile(tj[:, [10, 11], 2], 10.0)
+    low = np.minimum(heel, toe) < contact_height                                # (T, 2)
+    mid = 0.5 * (tj[:, [7, 8], :2] + tj[:, [10, 11], :2])                       # (T, 2, 2)
+    speed = np.linalg.norm(np.diff(mid, axis=0), axis=-1) * fps
+    both = low[1:] & low[:-1]
+    return float(speed[both].mean()) if both.any() else 0.0
+
+
 def time_call(fn, *args, repeats: int = 3) -> float:
     """Best wall time (s) of fn(*args) after one warm-up call."""
     import jax
@@ -120,7 +137,8 @@ def main(argv=None) -> dict:
     p.add_argument("--scaling", choices=("height", "bones"), default=None,
                    help="how the person is scaled (envs.retarget.targets; default the config's)")
     p.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                   help="override a RetargetConfig number, e.g. --set w_floor=3 (repeatable)")
+                   help="override a RetargetConfig number, e.g. --set w_floor=3 (repeatable; a tuple "
+                        "field gets the value for every entry)")
     p.add_argument("--mink-frames", type=int, default=300, help="0 skips mink")
     p.add_argument("--mink-iters", type=int, default=3, help="mink solve_ik steps per frame")
     p.add_argument("--json", type=Path, default=None)
@@ -142,7 +160,9 @@ def main(argv=None) -> dict:
         k, _, v = item.partition("=")
         if k not in {f.name for f in dataclasses.fields(cfg)} or not v:
             raise SystemExit(f"bench_retarget: --set {item!r}: not a RetargetConfig field")
-        cfg = dataclasses.replace(cfg, **{k: type(getattr(cfg, k))(float(v))})
+        old = getattr(cfg, k)
+        new = (float(v),) * len(old) if isinstance(old, tuple) else type(old)(float(v))
+        cfg = dataclasses.replace(cfg, **{k: new})
     if args.scaling is not None:
         cfg = dataclasses.replace(cfg, scaling=args.scaling)
     kin = RT.default_kinematics()
@@ -163,6 +183,9 @@ def main(argv=None) -> dict:
     model = RT.default_model()
     feet = [RT.foot_metrics(model, qpos[i][mask[i]]) for i in range(len(win))]
     n_frames = int(mask.sum())
+    person_skate = float(np.mean([
+        target_skate(RT.targets(jnp.asarray(win[i]), w_scale[i], w_center[i], kin, cfg.scaling),
+                     mask[i]) for i in range(len(win))]))
 
     if args.batch:
         reps = int(np.ceil(args.batch / len(win)))
@@ -192,6 +215,7 @@ def main(argv=None) -> dict:
         "min_foot_z_m": min(f["min_foot_z"] for f in feet),
         "mean_low_foot_z_m": float(np.mean([f["mean_low_foot_z"] for f in feet])),
         "skate_m_s": float(np.mean([f["skate"] for f in feet])),
+        "person_skate_m_s": person_skate,
         "compile_plus_first_call_s": compile_s,
         "timed_windows": timed_windows, "timed_frames": timed_windows * args.window,
         "best_call_s": best, "frames_per_s": fps,
@@ -243,6 +267,7 @@ def print_table(r: dict) -> None:
         ("lowest foot point / mean lower-foot height", f"{100 * r['min_foot_z_m']:.2f} cm / "
                                                        f"{100 * r['mean_low_foot_z_m']:.2f} cm"),
         ("foot skating (contact < 3 cm)", f"{r['skate_m_s']:.3f} m/s"),
+        ("  the scaled person's own, same rule", f"{r['person_skate_m_s']:.3f} m/s"),
         ("compile + first call", f"{r['compile_plus_first_call_s']:.1f} s"),
         (f"frames/s ({r['timed_windows']} windows batched)", f"{r['frames_per_s']:,.0f}"),
     ]
