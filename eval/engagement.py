@@ -97,10 +97,11 @@ def engagement(reactor: np.ndarray, actor: np.ndarray, kinds, start: int = 0) ->
 
 
 def load_split(n_clips: int = 600, data_seed: int = 0, frames: int = 150, max_clips: int = 32,
-               version: int = 1) -> dict:
+               version: int = 1, contact_clips: int | None = None) -> dict:
     """The test split of ``synth.generate_dataset(n_clips, data_seed, version)``, cropped to
-    ``frames``: contact-kind clips first (so a small subset still holds enough of them), then
-    the others, in index order, at most ``max_clips`` (0: all). Only the clips it keeps are
+    ``frames``: up to ``contact_clips`` (None: half of ``max_clips``) contact-kind clips (so a
+    small subset still holds enough of them), then the others, in index order, at most
+    ``max_clips`` (0: all). Only the clips it keeps are
     generated (a clip's split follows from its seed alone). Returns dict(actor, reactor (N, T,
     22, 3), texts (N,), names, kinds)."""
     from humanx_jax.data import synth
@@ -109,14 +110,18 @@ def load_split(n_clips: int = 600, data_seed: int = 0, frames: int = 150, max_cl
     test = [(i, kinds[i % len(kinds)], synth.clip_seed(data_seed, i)) for i in range(n_clips)]
     test = [x for x in test if synth.split_of(x[2]) == "test"]
     test.sort(key=lambda x: x[1] not in CONTACT_KINDS)    # stable: contact kinds first
-    clips = []
+    n_contact = max_clips // 2 if contact_clips is None else contact_clips
+    clips, taken = [], 0
     for i, kind, cs in test:
         if max_clips and len(clips) >= max_clips:
             break
+        if kind in CONTACT_KINDS and max_clips and taken >= n_contact:
+            continue
         c = synth.generate_clip(kind, cs, version)
         if c.num_frames >= frames:
             c.name = f"{i:05d}-{kind}-{cs}"
             clips.append(c)
+            taken += kind in CONTACT_KINDS
     if not clips:
         raise ValueError(f"no test clip of at least {frames} frames in {n_clips} built-in clips")
     return {"actor": np.stack([c.actor.joints[:frames] for c in clips]),
@@ -133,7 +138,8 @@ def _summary(rows: list[dict]) -> dict:
 
 def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
         frames: int = 150, max_clips: int = 32, seeds: int = 2, noise_seed: int = 0,
-        version: int = 1, fid: bool = True, noise_cfg=None, progress: bool = True) -> dict:
+        version: int = 1, fid: bool = True, noise_cfg=None, progress: bool = True,
+        contact_clips: int | None = None) -> dict:
     """Clean and noisy runs of a planner checkpoint (default: the shipped one). Returns
     {"rows": {name: {measure: {"mean", "per_seed"}}}, "bars": {...}, "config": {...}}."""
     from eval import sweep
@@ -144,7 +150,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
     t_start = time.time()
     path = checkpoint or default_planner_path()
     planner, params, stats, _ = sweep.load_model(path)
-    test = load_split(n_clips, data_seed, frames, max_clips, version)
+    test = load_split(n_clips, data_seed, frames, max_clips, version, contact_clips)
     actor, gt, kinds = test["actor"], test["reactor"], test["kinds"]
     cfg = noise_cfg or noise.CameraNoise()
     observed = noise.noisy_copy(actor, noise_seed, cfg)
@@ -217,7 +223,9 @@ def main(argv=None) -> int:
     p.add_argument("--n-clips", type=int, default=600, help="built-in clips generated")
     p.add_argument("--data-seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=150)
-    p.add_argument("--max-clips", type=int, default=32, help="test clips (contact kinds first)")
+    p.add_argument("--max-clips", type=int, default=32, help="test clips")
+    p.add_argument("--contact-clips", type=int, default=None,
+                   help="of which contact-kind clips (default: half)")
     p.add_argument("--seeds", type=int, default=2)
     p.add_argument("--noise-seed", type=int, default=0)
     p.add_argument("--synthetic-version", type=int, default=1)
@@ -225,7 +233,8 @@ def main(argv=None) -> int:
     p.add_argument("--json", default=None, help="write the result here")
     a = p.parse_args(argv)
     result = run(a.checkpoint, a.evaluator, a.n_clips, a.data_seed, a.frames, a.max_clips,
-                 a.seeds, a.noise_seed, a.synthetic_version, fid=not a.no_fid)
+                 a.seeds, a.noise_seed, a.synthetic_version, fid=not a.no_fid,
+                 contact_clips=a.contact_clips)
     print(markdown(result))
     print(json.dumps(result["bars"]))
     print(json.dumps(result["config"]))
