@@ -72,27 +72,35 @@ def make_optimizer(cfg: Config, stage_steps: int):
                        optax.adamw(lr, weight_decay=0.0))
 
 
+def make_features(planner: Planner):
+    """Jit-compiled ``features(stats, reactor, actor)`` -> (history (B, h, D), future (B, k, D)):
+    normalised canonical features of ground-truth windows, reactor/actor (B, h+k, 22, 3). Kept
+    out of the step and validation programs so the rotation fit compiles once per batch size."""
+    h = planner.h
+
+    def features(stats, reactor, actor):
+        zn = normalise(planner.featurise(reactor, actor)[0], stats)
+        return jnp.clip(zn[:, :h], -HIST_CLIP, HIST_CLIP), zn[:, h:]
+
+    return jax.jit(features)
+
+
 def make_distill_step(planner: Planner, tx, cfg: Config):
-    """``step(state, teacher, stats, reactor, actor, text, has_text, rng, student_steps,
-    guidance)``: one AdamW update of the student. state: {"params", "ema", "opt_state", "step"};
-    teacher: denoiser params; reactor, actor: (B, h+k, 22, 3) world joints; text: (B, E);
+    """``step(state, teacher, hist, x0, text, has_text, rng, student_steps, guidance)``: one
+    AdamW update of the student. state: {"params", "ema", "opt_state", "step"}; teacher:
+    denoiser params; hist: (B, h, D), x0: (B, k, D) from :func:`make_features`; text: (B, E);
     has_text: (B,); ``student_steps`` (int, traced: no recompile between stages) and
     ``guidance`` (float, or None for an unguided teacher; static): two compiled variants in a
     run, the guided first stage and the rest. Returns (state, {"loss"})."""
-    h = planner.h
     sched = planner.schedule
     decay = cfg.distill.ema
     drop = cfg.diffusion.text_drop
 
-    def step(state, teacher, stats, reactor, actor, text, has_text, rng, student_steps, *,
-             guidance):
-        z, _ = planner.featurise(reactor, actor)
-        zn = normalise(z, stats)
-        hist = jnp.clip(zn[:, :h], -HIST_CLIP, HIST_CLIP)
+    def step(state, teacher, hist, x0, text, has_text, rng, student_steps, *, guidance):
         km, kl = jax.random.split(rng)
         mask = has_text * (jax.random.uniform(km, has_text.shape) >= drop)
         loss, grads = jax.value_and_grad(distill.distill_loss, argnums=1)(
-            planner.apply, state["params"], teacher, sched, zn[:, h:], hist, text, mask, kl,
+            planner.apply, state["params"], teacher, sched, x0, hist, text, mask, kl,
             student_steps, guidance)
         updates, opt_state = tx.update(grads, state["opt_state"], state["params"])
         params = optax.apply_updates(state["params"], updates)
@@ -103,11 +111,11 @@ def make_distill_step(planner: Planner, tx, cfg: Config):
 
     variants = {}
 
-    def run(state, teacher, stats, reactor, actor, text, has_text, rng, student_steps, guidance):
+    def run(state, teacher, hist, x0, text, has_text, rng, student_steps, guidance):
         key = None if guidance is None else float(guidance)
         if key not in variants:
             variants[key] = jax.jit(functools.partial(step, guidance=key))
-        return variants[key](state, teacher, stats, reactor, actor, text, has_text, rng,
+        return variants[key](state, teacher, hist, x0, text, has_text, rng,
                              jnp.int32(student_steps))
 
     run.variants = variants
@@ -115,42 +123,32 @@ def make_distill_step(planner: Planner, tx, cfg: Config):
 
 
 def make_val_fns(planner: Planner, cfg: Config):
-    """Validation on a fixed batch, as three jit-compiled functions:
+    """Validation on a fixed batch (hist (B, h, D), x0 (B, k, D) from :func:`make_features`;
+    text (B, E); has_text (B,)), as three jit-compiled functions:
 
-    * ``reference(teacher0, stats, reactor, actor, text, has_text, rng)`` -> (B, k, D): the
-      original guided teacher's T-step deterministic (DDIM) window (computed once per run);
-    * ``loss(student, teacher, stats, reactor, actor, text, has_text, rng, student_steps,
-      guidance)``: the stage's distillation loss without prompt dropout (student_steps traced,
-      guidance static);
-    * ``gap(student, stats, reactor, actor, text, has_text, rng, ref, student_steps)``: RMS
-      between the student's ``student_steps``-step window (static) and ``ref`` from the same
-      noise, in normalised features.
-
-    reactor, actor: (B, h+k, 22, 3); text: (B, E); has_text: (B,)."""
-    h, k = planner.h, planner.k
+    * ``reference(teacher0, hist, text, has_text, rng)`` -> (B, k, D): the original guided
+      teacher's T-step deterministic (DDIM) window (computed once per run);
+    * ``loss(student, teacher, hist, x0, text, has_text, rng, student_steps, guidance)``: the
+      stage's distillation loss without prompt dropout (student_steps traced, guidance static);
+    * ``gap(student, hist, text, has_text, rng, ref, student_steps)``: RMS between the student's
+      ``student_steps``-step window (static) and ``ref`` from the same noise, normalised units.
+    """
+    k = planner.k
     sched = planner.schedule
     w = cfg.diffusion.guidance
-
-    def history(stats, reactor, actor):
-        zn = normalise(planner.featurise(reactor, actor)[0], stats)
-        return jnp.clip(zn[:, :h], -HIST_CLIP, HIST_CLIP), zn[:, h:]
 
     def guided(p, z, hist, t, text, mask):
         return guided_x0(planner.apply, p, z, hist, t, text, mask, w)
 
-    def reference(teacher0, stats, reactor, actor, text, has_text, rng):
-        hist, _ = history(stats, reactor, actor)
+    def reference(teacher0, hist, text, has_text, rng):
         return distill.sample_ddim(guided, teacher0, sched, hist, text, has_text, rng, k,
                                    cfg.diffusion.steps)
 
-    def loss(student, teacher, stats, reactor, actor, text, has_text, rng, student_steps, *,
-             guidance):
-        hist, x0 = history(stats, reactor, actor)
+    def loss(student, teacher, hist, x0, text, has_text, rng, student_steps, *, guidance):
         return distill.distill_loss(planner.apply, student, teacher, sched, x0, hist, text,
                                     has_text, rng, student_steps, guidance)
 
-    def gap(student, stats, reactor, actor, text, has_text, rng, ref, *, student_steps):
-        hist, _ = history(stats, reactor, actor)
+    def gap(student, hist, text, has_text, rng, ref, *, student_steps):
         got = distill.sample_ddim(planner.apply, student, sched, hist, text, has_text, rng, k,
                                   student_steps)
         return jnp.sqrt(jnp.mean(jnp.square(got - ref)))
@@ -224,6 +222,7 @@ def distill_planner(cfg: Config, teacher_dir, out_dir, data_dir=None, resume: bo
         print(f"resumed from {ckpt_dir} at iteration {int(saved['step'])} (stage {stage + 1}/"
               f"{len(stages)}, {stages[stage]} steps)", flush=True)
     total = stage_steps * len(stages)
+    features = make_features(planner)
     step_fn = make_distill_step(planner, tx, scfg)
     ref_fn, val_loss_fn, gap_fn = make_val_fns(planner, scfg)
     val_key = jax.random.PRNGKey(1)
@@ -242,19 +241,22 @@ def distill_planner(cfg: Config, teacher_dir, out_dir, data_dir=None, resume: bo
         ckpt.save(ckpt_dir, int(state["step"]), _pack(state, teacher, st, rng, stats), meta)
 
     def unpack(b):
-        return (jnp.asarray(b["reactor"]), jnp.asarray(b["actor"]), jnp.asarray(b["text"]),
+        """(hist (B, h, D), x0 (B, k, D), text (B, E), has_text (B,)) of a sampler batch."""
+        hist, x0 = features(stats, jnp.asarray(b["reactor"]), jnp.asarray(b["actor"]))
+        return (hist, x0, jnp.asarray(b["text"]),
                 jnp.asarray((b["text_index"] >= 0).astype(np.float32)))
 
     def validate(it, st, when):
         nonlocal val_batch
         if val_batch is None:
-            vb = unpack(val_data.batch(0))
-            val_batch = (vb, ref_fn(teacher0, stats, *vb, val_key))
-        vb, ref = val_batch
+            hist, x0, text, has = unpack(val_data.batch(0))
+            val_batch = (hist, x0, text, has, ref_fn(teacher0, hist, text, has, val_key))
+        hist, x0, text, has, ref = val_batch
         params = state["ema"]
-        vm = {"loss": float(val_loss_fn(params, teacher, stats, *vb, val_key,
+        vm = {"loss": float(val_loss_fn(params, teacher, hist, x0, text, has, val_key,
                                         jnp.int32(stages[st]), guidance=guidance_of(st))),
-              "gap": float(gap_fn(params, stats, *vb, val_key, ref, student_steps=stages[st]))}
+              "gap": float(gap_fn(params, hist, text, has, val_key, ref,
+                                  student_steps=stages[st]))}
         with open(metrics_path, "a") as f:
             f.write(json.dumps({"step": it, "split": "val", "stage": st, "when": when,
                                 "student_steps": stages[st], **vm}) + "\n")
@@ -281,8 +283,8 @@ def distill_planner(cfg: Config, teacher_dir, out_dir, data_dir=None, resume: bo
             if it % stage_steps == 0:        # where the stage starts from
                 validate(it, stage, "start")
             rng, sk = jax.random.split(rng)
-            state, m = step_fn(state, teacher, stats, *unpack(data.batch(it)), sk,
-                               stages[stage], guidance_of(stage))
+            state, m = step_fn(state, teacher, *unpack(data.batch(it)), sk, stages[stage],
+                               guidance_of(stage))
             it += 1
             bar.update(1)
             end_of_stage = it % stage_steps == 0

@@ -94,10 +94,11 @@ def bench_planner(args):
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
-        print(f"{'config':8} {'sampler':12} {'batch':>6} {'dtype':9} {'compile s':>9} "
+        wc = max([8] + [len(r["config"]) for r in rows])
+        print(f"{'config':{wc}} {'sampler':11} {'batch':>6} {'dtype':9} {'compile s':>9} "
               f"{'median ms':>10} {'p90 ms':>8} {'frames/s':>10}  device")
         for r in rows:
-            print(f"{r['config']:8} {r['sampler']:12} {r['batch']:6d} {r['dtype']:9} "
+            print(f"{r['config']:{wc}} {r['sampler']:11} {r['batch']:6d} {r['dtype']:9} "
                   f"{r['compile_s']:9.1f} {r['median_ms']:10.2f} {r['p90_ms']:8.2f} "
                   f"{r['frames_per_s']:10.0f}  {r['device']}")
     return 0
