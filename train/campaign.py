@@ -89,8 +89,11 @@ def heldout_library(cfg, scale: float, sets=EVAL_SETS, test_clips: int | None = 
             libs.append(lib)
             spans[name] = (n, n + lib.num_clips)
             n += lib.num_clips
-    if not libs:
-        raise ValueError(f"train campaign: none of the held-out sets {sets} is available")
+    if not libs:   # a small config without a test split: the training run's held-out clips
+        from train.tracker import build_libraries
+
+        _, held, _ = build_libraries(cfg, scale)
+        return held, {"heldout": (0, held.num_clips)}
     return ML.concatenate(libs), spans
 
 
