@@ -172,6 +172,9 @@ class TrackerConfig:
     devices: int = 0                  # local devices for PPO (0: all of them)
     seed: int = 0
     out_dir: str = "runs/tracker"
+    # the reactor body: "smpl" (the SMPL humanoid, envs/tracking.py) or "h1" (the Unitree H1 on
+    # retargeted clips, envs/h1_tracking.py)
+    robot: str = "smpl"
 
 
 BASELINE_KINDS = ("planner", "camdm", "interformer")
@@ -281,7 +284,8 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 # they hold their default, so the dict (and eval/table.py's model keys) of every config that
 # does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
 _OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
-                    ("tracker", "clip_weights"), ("data", "synthetic_version"),
+                    ("tracker", "clip_weights"), ("tracker", "robot"),
+                    ("data", "synthetic_version"),
                     ("planner_train", "actor_noise"))
 
 

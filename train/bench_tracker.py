@@ -21,11 +21,16 @@ from humanx_jax.config import load_config
 
 
 def _bench_libraries(cfg):
-    """A small library of built-in clips (timing does not depend on the clips)."""
+    """A small library of built-in clips (timing does not depend on the clips); retargeted
+    onto the H1 with ``tracker.robot=h1``."""
     from envs import motion_lib as ML
     from humanx_jax.data import synth
 
     clips = synth.generate_dataset(min(cfg.tracker.synthetic_clips, 60), cfg.data.synthetic_seed)
+    if cfg.tracker.robot == "h1":
+        from envs import h1_tracking as HT
+
+        return HT.from_interactions(clips)
     return ML.from_interactions(clips)
 
 
@@ -35,12 +40,11 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
     from mujoco import mjx
 
     from envs import humanoid as H
-    from envs.tracking import TrackingEnv
     from humanx_jax import policy as P
-    from train.tracker import env_config
+    from train.tracker import env_config, env_kind
 
     tc = cfg.tracker
-    env = TrackingEnv(_bench_libraries(cfg), env_config(cfg))
+    env = env_kind(tc)[0](_bench_libraries(cfg), env_config(cfg))
     nets = P.make_networks(env.observation_size, env.action_size, tc.policy_hidden, tc.value_hidden,
                            True, tc.distribution, tc.init_noise_std)
     params = P.init_params(nets, env.observation_size, jax.random.PRNGKey(0))
@@ -94,12 +98,11 @@ def bench_train(cfg, epochs: int = 2) -> dict:
     brax_compat.apply()
     from brax.training.agents.ppo import train as ppo
 
-    from envs.tracking import TrackingEnv
-    from train.tracker import env_config, ppo_kwargs, steps_per_epoch
+    from train.tracker import env_config, env_kind, ppo_kwargs, steps_per_epoch
 
     tc = cfg.tracker
     ecfg = env_config(cfg)
-    env = TrackingEnv(_bench_libraries(cfg), ecfg)
+    env = env_kind(tc)[0](_bench_libraries(cfg), ecfg)
     epoch = max(steps_per_epoch(tc),
                 int(round(tc.epoch_steps / steps_per_epoch(tc))) * steps_per_epoch(tc))
     t0 = time.time()

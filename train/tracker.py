@@ -72,7 +72,12 @@ def load_cmu(cmu_dir: str, holdout: tuple[str, ...]):
 
 
 def build_libraries(cfg: Config, scale: float = 1.0):
-    """(train_lib, heldout_lib, info) motion libraries for the tracker (see module docstring)."""
+    """(train_lib, heldout_lib, info) motion libraries for the tracker (see module docstring;
+    ``tracker.robot=h1``: retargeted RobotMotionLibs from ``train.h1_tracker``)."""
+    if cfg.tracker.robot == "h1":
+        from train import h1_tracker
+
+        return h1_tracker.build_libraries(cfg)
     from envs import motion_lib as ML
     from humanx_jax.data import synth
 
@@ -151,6 +156,20 @@ def env_config(cfg: Config, **over):
     if bad:
         raise ValueError(f"tracker.env: unknown keys {bad} (known: {sorted(known)})")
     return EnvConfig(**{**cfg.tracker.env, **over})
+
+
+def env_kind(tc: TrackerConfig):
+    """(env class, observation size, action size) of ``tracker.robot``."""
+    if tc.robot == "h1":
+        from train import h1_tracker
+
+        return h1_tracker.env_kind()
+    if tc.robot != "smpl":
+        raise ValueError(f"tracker.robot {tc.robot!r} is not one of ['smpl', 'h1']")
+    from envs import humanoid as H
+    from envs.tracking import OBS_SIZE, TrackingEnv
+
+    return TrackingEnv, OBS_SIZE, H.NUM_ACTUATORS
 
 
 # ----------------------------------------------------------------------------- PPO settings
@@ -280,11 +299,9 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
     brax_compat.apply()
     from brax.training.agents.ppo import train as ppo
 
-    from envs.tracking import OBS_SIZE, TrackingEnv
-    from envs import humanoid as H
-
     t_start = time.time()
     tc = cfg.tracker
+    TrackingEnv, OBS_SIZE, n_actions = env_kind(tc)
     out = Path(out_dir or tc.out_dir)
     ck = out / "checkpoints"
     done_steps = 0
@@ -332,7 +349,7 @@ def train_tracker(cfg: Config, out_dir=None, resume: bool = False, max_seconds: 
             and progress):
         print(f"tracker: resuming at {done_steps} env steps; dropped the metrics rows logged "
               "past that checkpoint", flush=True)
-    meta_base = dict(obs_size=OBS_SIZE, action_size=H.NUM_ACTUATORS,
+    meta_base = dict(obs_size=OBS_SIZE, action_size=n_actions,
                      policy_hidden=list(tc.policy_hidden), value_hidden=list(tc.value_hidden),
                      normalize=bool(tc.normalize_observations), distribution=tc.distribution,
                      init_noise_std=tc.init_noise_std,

@@ -1,0 +1,200 @@
+"""The H1 tracking env (envs/h1_tracking.py) and its PPO wiring (tracker.robot=h1).
+
+Real MJX and real Brax PPO on tiny configurations; every program compiled at XLA optimisation
+level 0 (one compile per shape). Needs Unitree's MJCF (../shared/models/unitree_h1 or
+$HUMANX_H1_DIR): skipped without it.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import h1
+
+try:
+    h1.model_dir()
+except FileNotFoundError as e:  # pragma: no cover - the shared folder is there in CI
+    pytest.skip(f"no H1 model: {e}", allow_module_level=True)
+
+from envs import h1_tracking as HT  # noqa: E402
+from envs import retarget as RT  # noqa: E402
+from envs import tracking as TR  # noqa: E402
+
+REPO = Path(__file__).resolve().parent.parent
+OPT0 = {"xla_backend_optimization_level": "0"}
+START = 10
+
+
+@pytest.fixture(scope="module")
+def clips():
+    from humanx_jax.data import synth
+
+    return synth.generate_dataset(3, 0)
+
+
+@pytest.fixture(scope="module")
+def lib(clips):
+    """Two two-person clips and one single-person clip (the third clip's reactor alone)."""
+    from humanx_jax.motion import Motion
+
+    solo = Motion(joints=clips[2].reactor.joints, name="solo")
+    return HT.build([c.reactor.joints for c in clips[:2]] + [solo.joints],
+                    [c.actor.joints for c in clips[:2]] + [None], ["a", "b", "solo"])
+
+
+@pytest.fixture(scope="module")
+def env(lib):
+    return HT.H1TrackingEnv(lib, TR.EnvConfig(mismatch_prob=0.0, actor_noise_std=0.0))
+
+
+@pytest.fixture(scope="module")
+def compiled(env):
+    reset = jax.jit(env.reset_to).lower(jax.random.PRNGKey(0), 0, START).compile(OPT0)
+    s = reset(jax.random.PRNGKey(0), 0, START)
+    step = jax.jit(env.step).lower(s, jnp.zeros(HT.ACTION_SIZE)).compile(OPT0)
+    return reset, step
+
+
+def test_library_shapes_and_save(lib, clips, tmp_path):
+    n = [len(c.reactor.joints) for c in clips]
+    F = sum(n)
+    assert np.asarray(lib.lengths).tolist() == n and lib.num_frames == F
+    assert np.asarray(lib.offsets).tolist() == [0, n[0], n[0] + n[1]]
+    for name, shape in (("qpos", (F, 26)), ("qvel", (F, 25)), ("keypoints", (F, 13, 3)),
+                        ("key_quats", (F, 13, 4)), ("key_vel", (F, 13, 3)),
+                        ("key_angvel", (F, 13, 3)), ("error", (F,)), ("actor", (F, 22, 3)),
+                        ("pred_actor", (F, 22, 3)), ("clip_of_frame", (F,))):
+        a = np.asarray(getattr(lib, name))
+        assert a.shape == shape and np.all(np.isfinite(a)), (name, a.shape)
+    assert np.asarray(lib.present).tolist() == [True, True, False]
+    kin = RT.default_kinematics()
+    assert RT.limit_violations(kin, np.asarray(lib.qpos)) == 0
+    assert float(np.mean(lib.error)) < 0.03                   # built-in clips: ~1 cm
+    # keypoints are the FK of qpos; the solo clip's actor is the absent stand-in, 100 m away
+    np.testing.assert_allclose(np.asarray(RT.keypoints_from_qpos(kin, lib.qpos[:5])),
+                               np.asarray(lib.keypoints[:5]), atol=1e-4)
+    far = np.linalg.norm(np.asarray(lib.actor)[n[0] + n[1]:, 0, :2], axis=-1)
+    assert np.all(far > 90.0)
+    # the actor moved with the scene: its distance to the reactor's pelvis scaled like the path
+    k = HT.scene_factor(clips[0].reactor.joints)
+    a_h, r_h = clips[0].actor.joints, clips[0].reactor.joints
+    d_h = np.linalg.norm(a_h[:, 0, :2] - r_h[:, 0, :2], axis=-1)
+    d_r = np.linalg.norm(np.asarray(lib.actor[:n[0], 0, :2] - lib.keypoints[:n[0], 0, :2]), axis=-1)
+    assert 0.6 < k < 1.1 and abs(np.median(d_r) - k * np.median(d_h)) < 0.1, (k, d_r, d_h)
+    HT.save_lib(lib, tmp_path / "h1.npz")
+    back = HT.load_lib(tmp_path / "h1.npz")
+    np.testing.assert_array_equal(np.asarray(back.qpos), np.asarray(lib.qpos))
+    assert back.names == lib.names
+    sub = HT.select(lib, [2, 0])
+    assert np.asarray(sub.lengths).tolist() == [n[2], n[0]] and sub.names == ("solo", "a")
+    np.testing.assert_array_equal(np.asarray(sub.qpos[:n[2]]), np.asarray(lib.qpos[F - n[2]:]))
+
+
+def test_reset_step_obs_and_reward_on_reference(env, compiled):
+    """The robot placed on the reference and given the reference's hinge targets (action 0):
+    a finite observation of the documented size and nearly the maximum reward (1)."""
+    reset, step = compiled
+    assert env.observation_size == HT.OBS_SIZE == 578 and env.action_size == 19
+    assert max(s.stop for s in HT.OBS_SLICES.values()) == HT.OBS_SIZE
+    s = reset(jax.random.PRNGKey(0), 0, START)
+    assert s.obs.shape == (HT.OBS_SIZE,) and bool(jnp.all(jnp.isfinite(s.obs)))
+    assert abs(float(s.obs[HT.OBS_SLICES["actor_present"]][0]) - 1.0) < 1e-6
+    assert float(s.metrics["tracking_error_mm"]) < 1.0        # on the reference
+    s1 = step(s, jnp.zeros(HT.ACTION_SIZE))
+    assert s1.obs.shape == (HT.OBS_SIZE,) and bool(jnp.all(jnp.isfinite(s1.obs)))
+    assert float(s1.reward) > 0.95 and float(s1.metrics["r_phc"]) > 0.95, s1.metrics
+    assert float(s1.metrics["w"]) < 1e-6 and float(s1.done) == 0.0
+    assert int(s1.info["t"]) == START + 1
+    # actions are residuals inside the joint ranges
+    ctrl = env.control(s.pipeline_state, HT.frame(env.lib, 0, START + 1), 10 * jnp.ones(19))
+    assert bool(jnp.all(ctrl <= env.upper + 1e-6)) and bool(jnp.all(ctrl >= env.lower - 1e-6))
+
+
+def test_termination_far_from_reference(compiled):
+    reset, step = compiled
+    s = reset(jax.random.PRNGKey(0), 0, START)
+    d = s.pipeline_state
+    s = s.replace(pipeline_state=d.replace(qpos=d.qpos.at[0].add(1.0)))   # 1 m off the ref
+    s1 = step(s, jnp.zeros(HT.ACTION_SIZE))
+    assert float(s1.done) == 1.0 and float(s1.metrics["fail"]) == 1.0
+    assert float(s1.metrics["tracking_error_mm"]) > 800.0
+    # restart_on_done: the next episode starts where this one did
+    assert int(s1.info["t"]) == START
+
+
+def test_failed_rule_on_keypoints():
+    ref = jnp.zeros((13, 3))
+    one = ref.at[3, 2].set(0.3)                                 # one keypoint 0.3 m off
+    assert bool(TR.failed(one, ref, TR.EnvConfig()))           # training: any keypoint > 0.25
+    assert not bool(TR.failed(one, ref, TR.EnvConfig(eval_mode=True)))   # eval: mean <= 0.5
+    assert bool(TR.failed(ref + 0.6, ref, TR.EnvConfig(eval_mode=True)))
+
+
+def test_actor_aware_weight_acts(env, lib):
+    """An actor that moves unlike the plan's prediction turns w on, and the reward moves from
+    the imitation term to the default-pose and root-distance terms."""
+    fr = HT.frame(lib, 0, START)
+    sim = TR.Kinematics(fr.keypoints, fr.key_quats, fr.key_vel, fr.key_angvel)
+
+    @jax.jit
+    def terms(real, pred, actor_root):
+        return HT.reward_terms(sim, fr.qpos, fr, real, pred, actor_root, jnp.array(True),
+                               jnp.zeros(()), env.stand_rel, env.cfg)
+
+    real = fr.actor
+    r0, p0 = terms(real, real, real[0])
+    assert float(p0["w"]) < 1e-6 and abs(float(r0) - float(p0["r_phc"])) < 1e-6
+    flipped = 2.0 * real[0] - real                           # the pose mirrored through its pelvis
+    r1, p1 = terms(real, flipped, real[0])
+    w = float(p1["w"])
+    assert w > 0.5, w
+    want = (1 - w) * float(p1["r_phc"]) + w * (float(p1["r_default"]) + float(p1["r_root"]))
+    assert abs(float(r1) - want) < 1e-5
+    # the actor on the robot's pelvis: the root penalty at its full -1
+    _, p2 = terms(real, flipped, fr.keypoints[0])
+    assert float(p2["r_root"]) < -0.99
+
+
+def test_config_rejects_smpl_only_settings(lib):
+    with pytest.raises(ValueError, match="not supported by the H1 env"):
+        HT.H1TrackingEnv(lib, TR.EnvConfig(collide_prob=0.5))
+
+
+@pytest.mark.timeout(900)
+def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
+    """Real Brax PPO on the H1 env (tiny config, tracker.robot=h1, 320 env steps: one epoch):
+    a checkpoint of the robot's sizes that loads as a tracker and acts."""
+    code = textwrap.dedent(f"""
+        import numpy as np
+        from humanx_jax.config import load_config, to_dict
+        from humanx_jax import policy as P
+        from train.tracker import train_tracker
+        over = ["tracker.robot=h1", "tracker.synthetic_clips=12", "tracker.total_steps=320",
+                "tracker.epoch_steps=320", "data.cache_dir={tmp_path / 'cache'}"]
+        cfg = load_config("tiny", over)
+        assert to_dict(cfg)["tracker"]["robot"] == "h1"
+        assert "robot" not in to_dict(load_config("tiny"))["tracker"]   # hashes unchanged
+        s = train_tracker(cfg, {str(tmp_path / 'run')!r}, progress=False)
+        assert s["env_steps"] == 320 and s["finished"], s
+        t = P.load_tracker({str(tmp_path / 'run' / 'checkpoints')!r})
+        assert t.meta["obs_size"] == 578 and t.meta["action_size"] == 19, t.meta
+        assert t.meta["libraries"]["robot"] == "h1"
+        a = np.asarray(t.act(t.params, np.zeros((2, 578), np.float32)))
+        assert a.shape == (2, 19) and np.all(np.isfinite(a)), a
+        print("OK", s.get("eval/episode_reward"))
+    """)
+    xla = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), XLA_FLAGS=xla)
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=880)
+    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
+    assert "OK" in res.stdout
