@@ -9,7 +9,7 @@ filled as the live loop fills them, dropped frames repeated). Every measure is t
 
 * ``approach_m``: the closest horizontal pelvis-to-pelvis distance over the planned frames;
 * ``facing_deg``: the mean angle between the reactor's heading and the direction to the actor
-  over the planned frames, in the face-to-face kinds (``synth.FACE_TO_FACE``);
+  over the planned frames, in the face-to-face kinds (:func:`face_to_face_kinds`);
 * ``wrists_m``: the closest wrist-to-wrist distance (any of the four pairs) in the contact kinds
   (:data:`CONTACT_KINDS` present in the split), and ``hands_meet``: the share of those clips whose
   closest wrists come within :data:`MEET` (0.15 m);
@@ -39,6 +39,13 @@ _WRISTS = (20, 21)
 
 
 # ----------------------------------------------------------------------------- measures
+
+
+def face_to_face_kinds() -> frozenset:
+    """synth.FACE_TO_FACE with the locomotion kinds' (registered in synth only once used)."""
+    from humanx_jax.data import synth, synth_locomotion
+
+    return synth.FACE_TO_FACE | synth_locomotion.FACE_TO_FACE
 
 
 def _heading_xy(j: np.ndarray) -> np.ndarray:
@@ -78,10 +85,8 @@ def closest_wrists(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np
 def engagement(reactor: np.ndarray, actor: np.ndarray, kinds, start: int = 0) -> dict:
     """The measures of one set of reactions (see the module docstring), as plain floats.
     reactor, actor: (N, T, 22, 3) (actor: the clean one); kinds: N kind names."""
-    from humanx_jax.data import synth
-
     kinds = list(kinds)
-    face = np.array([k in synth.FACE_TO_FACE for k in kinds])
+    face = np.array([k in face_to_face_kinds() for k in kinds])
     contact = np.array([k in CONTACT_KINDS for k in kinds])
     out = {"approach_m": float(closest_approach(reactor, actor, start).mean())}
     if face.any():
@@ -144,7 +149,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
     {"rows": {name: {measure: {"mean", "per_seed"}}}, "bars": {...}, "config": {...}}."""
     from eval import sweep
     from humanx_jax import skeleton as S
-    from humanx_jax.data import noise, synth
+    from humanx_jax.data import noise
     from humanx_jax.react import ASSETS, default_planner_path
 
     t_start = time.time()
@@ -201,7 +206,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
                        "seeds": seeds, "n_clips": n_clips, "data_seed": data_seed,
                        "noise_seed": noise_seed, "version": version,
                        "contact_clips": int(sum(k in CONTACT_KINDS for k in kinds)),
-                       "face_to_face_clips": int(sum(k in synth.FACE_TO_FACE for k in kinds)),
+                       "face_to_face_clips": int(sum(k in face_to_face_kinds() for k in kinds)),
                        "noise": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
                        "seconds": time.time() - t_start}}
 
