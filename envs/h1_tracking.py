@@ -269,23 +269,34 @@ def _key_frames_fn():
     return f
 
 
-def _fd(x: np.ndarray) -> np.ndarray:
-    return ML._fd(np.asarray(x, np.float32))
+def _library_arrays(qpos: Sequence[np.ndarray], error: Sequence[np.ndarray]) -> dict:
+    """Velocities and keypoint frames of retargeted clips, computed on all frames at once (one
+    compile of the keypoint FK per padded total length). qpos: (T_i, 26) per clip; error:
+    (T_i, 13) per clip -> dict of the frame fields of RobotMotionLib but the actors, (F, ...)."""
+    lengths = np.array([len(q) for q in qpos])
+    q_all = np.concatenate(qpos, 0).astype(np.float32)                     # (F, 26)
+    F = len(q_all)
+    padded = np.concatenate([q_all, np.repeat(q_all[-1:], _bucket(F) - F, 0)])
+    kp, kq = (np.asarray(a)[:F] for a in _key_frames_fn()(jnp.asarray(padded)))
+    last = np.cumsum(lengths) - 1                                           # each clip's last row
+    nxt = np.arange(F) + 1
+    nxt[last] = last
 
+    def fix(d):            # forward differences; a clip's last frame repeats the previous one's
+        d = np.array(d, np.float32)
+        d[last] = d[last - 1]
+        return d
 
-def _clip_arrays(qpos: np.ndarray, error: np.ndarray) -> dict:
-    """Velocities and keypoint frames of one retargeted clip. qpos: (T, 26); error: (T, 13)."""
-    kp, kq = (np.asarray(a, np.float32) for a in _key_frames_fn()(jnp.asarray(qpos, jnp.float32)))
-    q = jnp.asarray(qpos[:, 3:7], jnp.float32)
-    nxt = lambda x: jnp.concatenate([x[1:], x[-1:]], 0)  # noqa: E731
-    ang_root = np.asarray(R.quat_to_axis_angle(R.quat_mul(R.quat_conj(q), nxt(q)))) * FPS
-    ang_key = np.asarray(R.quat_to_axis_angle(
-        R.quat_mul(nxt(jnp.asarray(kq)), R.quat_conj(jnp.asarray(kq))))) * FPS
-    ang_root[-1], ang_key[-1] = ang_root[-2], ang_key[-2]
-    qvel = np.concatenate([_fd(qpos[:, :3]), ang_root, _fd(qpos[:, 7:])], -1)
-    return dict(qpos=np.asarray(qpos, np.float32), qvel=qvel.astype(np.float32), keypoints=kp,
-                key_quats=kq, key_vel=_fd(kp), key_angvel=ang_key.astype(np.float32),
-                error=np.asarray(error, np.float32).mean(-1))
+    fd = lambda x: fix((x[nxt] - x) * FPS)  # noqa: E731
+    q = jnp.asarray(q_all[:, 3:7])
+    ang_root = fix(np.asarray(R.quat_to_axis_angle(R.quat_mul(R.quat_conj(q), q[nxt]))) * FPS)
+    kqj = jnp.asarray(kq)
+    ang_key = fix(np.asarray(R.quat_to_axis_angle(R.quat_mul(kqj[nxt], R.quat_conj(kqj)))) * FPS)
+    qvel = np.concatenate([fd(q_all[:, :3]), ang_root, fd(q_all[:, 7:])], -1)
+    return dict(qpos=q_all, qvel=qvel.astype(np.float32), keypoints=kp.astype(np.float32),
+                key_quats=kq.astype(np.float32), key_vel=fd(kp),
+                key_angvel=ang_key.astype(np.float32),
+                error=np.concatenate([np.asarray(e, np.float32).mean(-1) for e in error]))
 
 
 def build(reactors: Sequence[np.ndarray], actors: Sequence[np.ndarray | None],
@@ -302,10 +313,12 @@ def build(reactors: Sequence[np.ndarray], actors: Sequence[np.ndarray | None],
     if n == 0:
         raise MotionFormatError("envs/h1_tracking.py: no clips given")
     res = retarget_clips(reactors, names, config)
+    frames = _library_arrays([rt.qpos for rt in res], [rt.error for rt in res])
+    bounds = np.concatenate([[0], np.cumsum([len(r) for r in reactors])])
     per, present = [], []
-    for i, (r, rt) in enumerate(zip(reactors, res)):
+    for i, r in enumerate(reactors):
         T = len(r)
-        arr = _clip_arrays(rt.qpos, rt.error)
+        arr = {k: v[bounds[i]:bounds[i + 1]] for k, v in frames.items()}
         a = actors[i]
         if a is None:
             a = p = ML.absent_actor(T, 1.0)
