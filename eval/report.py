@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from eval.table import COLUMNS, fmt, markdown_table, slug
+from eval.results import COLUMNS, markdown_table, slug
 
 
 def compare(result: dict, ours: str, other: str) -> dict:

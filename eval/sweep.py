@@ -23,6 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from humanx_jax import skeleton as S
+from humanx_jax.config import DEFAULT_REPLAN_EVERY
 
 
 def window_fn(model):
@@ -33,11 +34,10 @@ def window_fn(model):
 
 
 def warmup_poses(actors, distance: float = S.WARMUP_DISTANCE) -> np.ndarray:
-    """The waiting reactor pose of each interaction (``planner.online.warmup_pose`` of its first
+    """The waiting reactor pose of each interaction (``skeleton.warmup_pose`` of its first
     actor frame, ``distance`` m in front of it). actors: (B, T, 22, 3) -> (B, 22, 3)."""
-    from humanx_jax.planner.online import warmup_pose
-
-    return np.stack([warmup_pose(a[0], distance=distance) for a in actors]).astype(np.float32)
+    return np.stack([np.asarray(S.warmup_pose(a[0], distance=distance))
+                     for a in actors]).astype(np.float32)
 
 
 def batched_react(planner, params, stats, actors, text, has_text, seed: int, warmup=None):
@@ -112,13 +112,13 @@ def load_model(directory):
 
     kind = ckpt.read_meta(directory).get("kind")
     if kind == "planner":
-        from train.planner import load_planner
+        from humanx_jax.planner.checkpoint import load_planner
 
         return load_planner(directory)
     from humanx_jax.baselines import KINDS
 
     if kind in KINDS:
-        from train.baselines import load_baseline
+        from humanx_jax.baselines import load_baseline
 
         return load_baseline(directory)
     raise ckpt.CheckpointError(f"{directory}: not a planner or baseline checkpoint (kind={kind})")
@@ -304,12 +304,13 @@ def load_evaluator(directory, encoder: str, max_length: int, texts: CachedTexts 
 
 def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
               frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
-              progress: bool = True, physics=None, tracker=None, replan_every: int = 10) -> dict:
+              progress: bool = True, physics=None, tracker=None,
+              replan_every: int = DEFAULT_REPLAN_EVERY) -> dict:
     """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
     MJX (:func:`physics_react_fn`). Returns {"rows", "config", "seconds"}; "config" holds the
     seconds of each row too."""
-    from humanx_jax.react import ASSETS, default_planner_path, use_physics
+    from humanx_jax.checkpoint import DEFAULT_EVALUATOR, default_planner_path, use_physics
 
     if seeds < 2:
         raise ValueError(f"--seeds {seeds}: the 95% interval needs at least 2 seeds")
@@ -322,7 +323,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     enc = prompt_texts(planner, test["texts"]) if any(t.strip() for t in test["texts"]) else None
     text = prompt_embeddings(planner, test["texts"], enc)
     cached = enc if all(t.strip() for t in test["texts"]) else None
-    ev = load_evaluator(evaluator or ASSETS / "evaluator", planner.cfg.text.encoder,
+    ev = load_evaluator(evaluator or DEFAULT_EVALUATOR, planner.cfg.text.encoder,
                         planner.cfg.text.max_length, cached)
     has = np.array([1.0 if t else 0.0 for t in test["texts"]], np.float32)
     gt_cd = cross_distance_reference(test["reactor"], test["actor"])
@@ -356,7 +357,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
 def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | None:
     """Why the physics sweep cannot run here (None: it can): the tracker checkpoint ``tracker``
     (default: the shipped one) is missing, or the physics stack does not import."""
-    from humanx_jax.react import default_tracker_path
+    from humanx_jax.checkpoint import default_tracker_path
 
     path = Path(tracker) if tracker else default_tracker_path()
     if not path.exists():
@@ -370,7 +371,7 @@ def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | 
 
 
 def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
-                     replan_every: int = 10):
+                     replan_every: int = DEFAULT_REPLAN_EVERY):
     """``seed -> (reactor (N, T, 22, 3), seconds per planner window, {"resets": mean physics
     resets (falls, NaN states) per interaction})`` through the physics tracker:
     ``InteractionSystem.rollout`` (planner every ``replan_every`` frames, tracker policy,
@@ -379,8 +380,8 @@ def physics_react_fn(model, params, stats, actor, text, has_text, tracker=None,
     are the whole rollout's (planner + tracker + physics for every frame) divided by the number
     of plans."""
     from humanx_jax.interaction import InteractionSystem, tracker_physics
+    from humanx_jax.checkpoint import default_tracker_path
     from humanx_jax.policy import load_tracker
-    from humanx_jax.react import default_tracker_path
 
     trk = load_tracker(Path(tracker) if tracker else default_tracker_path())
     system = InteractionSystem(model, tracker_physics(trk), replan_every=replan_every,
@@ -417,20 +418,16 @@ def _latency_batch1(planner, params, stats, actor, text, has, repeats: int = 20)
     return float(np.median(ts))
 
 
-COLUMNS = [("Reaction", ["fid", "diversity", "mm_dist", "r_precision_top1", "r_precision_top2",
-                         "r_precision_top3"]),
-           ("Physics", ["penetration_mm", "floating_mm", "skating_mm", "resets"]),
-           ("Interaction", ["iv_cm3", "fid_cd", "div_cd"]),
-           ("Latency", ["window_latency_ms_batch1"])]
-
-
 def markdown_table(result: dict) -> str:
-    keys = [k for _, ks in COLUMNS for k in ks]
-    head = "| method | " + " | ".join(f"{g}: {k}" for g, ks in COLUMNS for k in ks) + " |"
-    lines = [head, "|" + " --- |" * (len(keys) + 1)]
+    """``humanx eval``'s table: one row per method, the results table's columns
+    (``eval.results.COLUMNS``), mean ± 95% half-width."""
+    from eval.results import ARROW, COLUMNS
+
+    head = "| method | " + " | ".join(f"{g}: {lab} {ARROW[d]}" for g, _, lab, d in COLUMNS) + " |"
+    lines = [head, "|" + " --- |" * (len(COLUMNS) + 1)]
     for name, row in result["rows"].items():
         cells = []
-        for k in keys:
+        for _, k, _, _ in COLUMNS:
             v = row.get(k)
             cells.append("-" if v is None else f"{v['mean']:.3g} ± {v['ci95']:.2g}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")

@@ -39,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import re
 import shlex
 import time
 from pathlib import Path
@@ -47,8 +46,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from eval.results import ARROW, COLUMNS, best_rows, fmt, markdown_table, slug  # noqa: F401
 from eval.sweep import CachedTexts, cached_texts
-from humanx_jax.config import BASELINE_KINDS, Config, load_config, to_dict
+from humanx_jax.config import (BASELINE_KINDS, DEFAULT_REPLAN_EVERY, Config, load_config,
+                               to_dict, with_retired)
 
 TABLE_VERSION = 1
 
@@ -67,7 +68,7 @@ class RowSpec:
     text: bool = True                  # sample with the clip's prompt (False: unconstrained)
     physics: bool = False              # through the tracker and MJX (interaction.rollout)
     tracker: str = ""                  # tracker checkpoint ("" : the shipped one)
-    replan_every: int = 10             # physics rows: frames between plans
+    replan_every: int = DEFAULT_REPLAN_EVERY   # physics rows: frames between plans
     optional: bool = False             # run only with the table's ``optional: true``
     iterations: int = 0                # training budget of this row (0: the table's)
 
@@ -156,12 +157,6 @@ def load_table(path, iterations: int | None = None) -> TableSpec:
     return spec
 
 
-def slug(name: str) -> str:
-    """File-name form of a row name: 'w/o L_inter' -> 'w-o-l_inter'."""
-    s = re.sub(r"[^a-z0-9_]+", "-", name.lower()).strip("-")
-    return s or "row"
-
-
 def split_iterations(total: int, fractions) -> list[int]:
     """``total`` iterations over the planner's phases in proportion to ``fractions``
     (rounded, summing to ``total``). split_iterations(1000, (4, 3, 3)) == [400, 300, 300]."""
@@ -189,7 +184,7 @@ def _hash(obj) -> str:
 def model_key(cfg: Config) -> str:
     """Hash of everything that changes a trained model (not the name, run folder, caches or the
     tracker section)."""
-    d = to_dict(cfg)
+    d = with_retired(to_dict(cfg))
     d.pop("name", None)
     d.pop("tracker", None)
     d["planner_train"].pop("out_dir", None)
@@ -199,7 +194,7 @@ def model_key(cfg: Config) -> str:
 
 def arch_key(cfg: Config) -> str:
     """Hash of what sampling depends on: rows with equal keys share one compiled window."""
-    d = to_dict(cfg)
+    d = with_retired(to_dict(cfg))
     return _hash({k: d[k] for k in ("representation", "denoiser", "diffusion", "baseline")})
 
 
@@ -356,10 +351,10 @@ class _Inputs:
 
     @property
     def evaluator_dir(self) -> Path:
-        from humanx_jax.react import ASSETS
+        from humanx_jax.checkpoint import DEFAULT_EVALUATOR
 
         e = self.spec.eval.evaluator
-        return Path(e) if e else ASSETS / "evaluator"
+        return Path(e) if e else DEFAULT_EVALUATOR
 
     @property
     def evaluator_name(self) -> str:
@@ -412,8 +407,6 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
     ``OUT/table.json`` (``complete`` says whether every row ran)."""
     import jax
 
-    from eval import sweep
-
     t_start = time.time()
     deadline = None if max_seconds is None else t_start + float(max_seconds)
     out = Path(out_dir or spec.out_dir)
@@ -434,24 +427,7 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
     rows_dir.mkdir(exist_ok=True)
     _write_json(out / "spec.json", dataclasses.asdict(spec))
 
-    # --- ground truth
-    gt_path = rows_dir / "ground_truth.json"
-    gt_sig = _hash({"eval": eval_sig, "v": TABLE_VERSION})
-    gt = _read_json(gt_path)
-    if not gt or gt.get("signature") != gt_sig:
-        t0 = time.time()
-        test = inputs.test
-        metrics = sweep.sweep_ground_truth(test, inputs.ev, ev_spec.seeds, ev_spec.iv_every,
-                                           inputs.gt_cd)
-        gt = {"signature": gt_sig, "metrics": metrics, "clips": int(len(test["actor"])),
-              "seconds": time.time() - t0}
-        np.savez(rows_dir / "ground_truth_samples.npz", actor=test["actor"][:spec.videos],
-                 reactor=test["reactor"][:spec.videos],
-                 texts=np.array(test["texts"][:spec.videos], dtype=np.str_))
-        _write_json(gt_path, gt)
-        log("evaluated", row="ground truth", seconds=round(gt["seconds"], 1))
-    else:
-        log("skip-eval", row="ground truth")
+    gt = _ground_truth_row(spec, inputs, rows_dir, eval_sig, log)
 
     # --- the rows
     info, metrics = {}, {"ground truth": gt["metrics"]}
@@ -502,27 +478,76 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
             metrics[row.name] = None
             continue
         else:
-            t0 = time.time()
-            model, params, stats, _ = sweep.load_model(mdir / "checkpoints")
-            model = shared_models.setdefault(arch_key(cfg), model)
-            test, text = inputs.test, inputs.text
-            has_row = inputs.has_text if row.text else np.zeros(len(text), np.float32)
-            react_fn = (physics_react_fn(row, model, params, stats, test["actor"], text, has_row)
-                        if row.physics else None)
-            r = sweep.sweep_model(model, params, stats, test, text, has_row, inputs.ev,
-                                  ev_spec.seeds, ev_spec.iv_every, inputs.gt_cd,
-                                  react_fn=react_fn, progress=progress, desc=row.name,
-                                  keep=spec.videos)
-            res = {"signature": sig, "metrics": r["metrics"], "per_seed": r["per_seed"],
-                   "seconds": time.time() - t0, "device": device}
-            np.savez(rows_dir / f"{slug(row.name)}_samples.npz", reactor=r["samples"])
-            _write_json(rpath, res)
-            log("evaluated", row=row.name, seconds=round(res["seconds"], 1))
+            res = _evaluate_row(spec, row, cfg, mdir, sig, inputs, shared_models, device,
+                                progress, rows_dir, log)
         item["eval_seconds"] = res["seconds"]
         item["device"] = res.get("device", device)
         item["per_seed"] = res["per_seed"]
         item["samples"] = f"rows/{slug(row.name)}_samples.npz"
         metrics[row.name] = res["metrics"]
+
+    result = _table_result(spec, command, metrics, info, gt, inputs, device, out, resume,
+                           t_start)
+    log("finished", seconds=round(result["seconds"], 1),
+        train_seconds=round(result["train_seconds"], 1))
+    return result
+
+
+def _ground_truth_row(spec: TableSpec, inputs, rows_dir: Path, eval_sig: dict, log) -> dict:
+    """The ground-truth row (evaluated once per evaluation setting; reused on --resume)."""
+    from eval import sweep
+
+    ev_spec = spec.eval
+    gt_path = rows_dir / "ground_truth.json"
+    gt_sig = _hash({"eval": eval_sig, "v": TABLE_VERSION})
+    gt = _read_json(gt_path)
+    if gt and gt.get("signature") == gt_sig:
+        log("skip-eval", row="ground truth")
+        return gt
+    t0 = time.time()
+    test = inputs.test
+    metrics = sweep.sweep_ground_truth(test, inputs.ev, ev_spec.seeds, ev_spec.iv_every,
+                                       inputs.gt_cd)
+    gt = {"signature": gt_sig, "metrics": metrics, "clips": int(len(test["actor"])),
+          "seconds": time.time() - t0}
+    np.savez(rows_dir / "ground_truth_samples.npz", actor=test["actor"][:spec.videos],
+             reactor=test["reactor"][:spec.videos],
+             texts=np.array(test["texts"][:spec.videos], dtype=np.str_))
+    _write_json(gt_path, gt)
+    log("evaluated", row="ground truth", seconds=round(gt["seconds"], 1))
+    return gt
+
+
+def _evaluate_row(spec: TableSpec, row: RowSpec, cfg: Config, mdir: Path, sig: str, inputs,
+                  shared_models: dict, device: str, progress: bool, rows_dir: Path, log) -> dict:
+    """Evaluate one trained row (kinematic, or through the tracker for a physics row); write
+    ``rows/<slug>.json`` and its samples. -> the row's result dict."""
+    from eval import sweep
+
+    ev_spec = spec.eval
+    t0 = time.time()
+    model, params, stats, _ = sweep.load_model(mdir / "checkpoints")
+    model = shared_models.setdefault(arch_key(cfg), model)
+    test, text = inputs.test, inputs.text
+    has_row = inputs.has_text if row.text else np.zeros(len(text), np.float32)
+    react_fn = (physics_react_fn(row, model, params, stats, test["actor"], text, has_row)
+                if row.physics else None)
+    r = sweep.sweep_model(model, params, stats, test, text, has_row, inputs.ev,
+                          ev_spec.seeds, ev_spec.iv_every, inputs.gt_cd,
+                          react_fn=react_fn, progress=progress, desc=row.name,
+                          keep=spec.videos)
+    res = {"signature": sig, "metrics": r["metrics"], "per_seed": r["per_seed"],
+           "seconds": time.time() - t0, "device": device}
+    np.savez(rows_dir / f"{slug(row.name)}_samples.npz", reactor=r["samples"])
+    _write_json(rows_dir / f"{slug(row.name)}.json", res)
+    log("evaluated", row=row.name, seconds=round(res["seconds"], 1))
+    return res
+
+
+def _table_result(spec: TableSpec, command, metrics: dict, info: dict, gt: dict, inputs,
+                  device: str, out: Path, resume: bool, t_start: float) -> dict:
+    """The result dict of a table run; writes table.json, table.md and the plots."""
+    import jax
 
     # Rows that share a model were trained once: count its time once.
     seen, train_s = set(), 0.0
@@ -533,7 +558,7 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
     eval_s = gt.get("seconds", 0.0) + sum(i.get("eval_seconds", 0.0) for i in info.values())
     result = {"name": spec.name, "command": command, "rows": metrics, "info": info,
               "config": {"table": dataclasses.asdict(spec), "clips": gt.get("clips"),
-                         "frames": ev_spec.frames, "seeds": ev_spec.seeds,
+                         "frames": spec.eval.frames, "seeds": spec.eval.seeds,
                          "device": ", ".join(sorted({device} | {i["device"] for i in info.values()
                                                               if "device" in i})),
                          "jax": jax.__version__, "evaluator": inputs.evaluator_name},
@@ -547,99 +572,10 @@ def run_table(spec: TableSpec, out_dir=None, resume: bool = False, progress: boo
     (out / "table.md").write_text(markdown_table(result) + "\n")
     plot_metrics(result, out / "plots" / "metrics.png")
     plot_training(result, out, out / "plots" / "training_curves.png")
-    log("finished", seconds=round(result["seconds"], 1), train_seconds=round(train_s, 1))
     return result
 
 
 # ----------------------------------------------------------------------------- outputs
-
-# (group, key, label, direction) in the paper's order; direction: -1 lower is better, +1 higher,
-# 0 closer to the ground truth is better.
-COLUMNS = [
-    ("Reaction", "fid", "FID", -1),
-    ("Reaction", "r_precision_top3", "R-prec. top-3", 1),
-    ("Reaction", "diversity", "Div.", 0),
-    ("Reaction", "mm_dist", "MMDist", -1),
-    ("Physics", "penetration_mm", "Pene. (mm)", -1),
-    ("Physics", "floating_mm", "Float. (mm)", -1),
-    ("Physics", "skating_mm", "Skate. (mm)", -1),
-    ("Physics", "resets", "Resets", -1),      # physics rows: falls / NaN states per interaction
-    ("Interaction", "iv_cm3", "IV (cm³)", -1),
-    ("Interaction", "fid_cd", "FID_cd", -1),
-    ("Interaction", "div_cd", "Div_cd", 0),
-    ("Latency", "window_latency_ms_batch1", "ms / window", -1),
-]
-ARROW = {-1: "↓", 1: "↑", 0: "→"}
-
-
-def fmt(x: float) -> str:
-    """Compact number: 4 significant digits, no exponent in [1e-3, 1e5)."""
-    if x is None or not np.isfinite(x):
-        return "nan"
-    a = abs(x)
-    if a == 0:
-        return "0"
-    if a >= 1e5 or a < 1e-3:
-        return f"{x:.2e}"
-    digits = max(0, 3 - int(np.floor(np.log10(a))))
-    return f"{x:.{digits}f}"
-
-
-def best_rows(result: dict) -> dict:
-    """{metric: set of row names with the best mean among the model rows} (ties included)."""
-    gt = result["rows"]["ground truth"]
-    out = {}
-    for _, key, _, d in COLUMNS:
-        vals = {n: m[key]["mean"] for n, m in result["rows"].items()
-                if n != "ground truth" and m and key in m and np.isfinite(m[key]["mean"])}
-        if not vals:
-            continue
-        if d == 0:
-            if key not in gt:
-                continue
-            score = {n: abs(v - gt[key]["mean"]) for n, v in vals.items()}
-        else:
-            score = {n: -d * v for n, v in vals.items()}
-        b = min(score.values())
-        out[key] = {n for n, s in score.items() if s <= b + 1e-12}
-    return out
-
-
-def markdown_table(result: dict) -> str:
-    """The table in the paper's layout (Class | Setting | Reaction | Physics | Interaction |
-    Latency), mean ± 95% half-width; best model value per column in bold; skipped rows noted."""
-    best = best_rows(result)
-    head = ["Class", "Setting"] + [f"{g}: {lab} {ARROW[d]}" for g, _, lab, d in COLUMNS]
-    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
-    info = result.get("info", {})
-    last_group = None
-    notes = []
-    for name, row in result["rows"].items():
-        group = info.get(name, {}).get("group", "") if name != "ground truth" else ""
-        cells = [group if group != last_group else "", name]
-        last_group = group
-        for _, key, _, _ in COLUMNS:
-            v = (row or {}).get(key)
-            if v is None:
-                cells.append("-")
-                continue
-            s = fmt(v["mean"]) + (f" ± {fmt(v['ci95'])}" if v["ci95"] > 0 else "")
-            cells.append(f"**{s}**" if name in best.get(key, ()) else s)
-        lines.append("| " + " | ".join(cells) + " |")
-        if row is None:
-            i = info.get(name, {})
-            notes.append(f"- {name}: {i.get('status', 'skipped')} — {i.get('note', '')}")
-    cfg = result.get("config", {})
-    lines.append("")
-    lines.append(f"{cfg.get('clips')} test interactions x {cfg.get('frames')} frames, "
-                 f"{cfg.get('seeds')} seeds; mean ± half-width of the 95% interval over seeds "
-                 "(no ± when the interval is 0). ↓ lower is better, ↑ higher, → closer to the "
-                 "ground truth; bold: best model row. Latency: one planner window at batch 1 on "
-                 f"{cfg.get('device')}.")
-    if notes:
-        lines += ["", *notes]
-    return "\n".join(lines)
-
 
 def plot_metrics(result: dict, png_path) -> Path:
     """Bars of every metric per row with 95% interval whiskers; the ground truth dashed."""

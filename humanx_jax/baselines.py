@@ -48,12 +48,11 @@ from humanx_jax.config import Config, RepresentationConfig
 from humanx_jax.planner import diffusion
 from humanx_jax.planner.denoiser import Denoiser, init_denoiser
 from humanx_jax.planner.model import HIST_CLIP, normalise
-from humanx_jax.skeleton import FOOT_JOINTS, NUM_JOINTS
+from humanx_jax.skeleton import FOOT_JOINTS, FPS, NUM_JOINTS
 
 L = rep.LAYOUT
 X_DIM = rep.REACTOR_DIM                      # 263 reactor features
 COND_DIM = rep.REACTOR_DIM + rep.ACTOR_DIM   # 407: reactor x + actor y (no interaction field)
-FPS = 30.0
 KINDS = ("camdm", "interformer")
 
 
@@ -255,3 +254,24 @@ def make_model(cfg: Config) -> _ReactorModel:
         return InterFormerStyle(cfg)
     raise ValueError(f"baseline.kind {kind!r} is not a baseline (one of {list(KINDS)}); the "
                      "planner trains with `humanx train planner`")
+
+
+def load_baseline(directory, step=None, use_ema: bool = True):
+    """(model, params, stats, meta) from a baseline checkpoint folder."""
+    from humanx_jax import checkpoint as ckpt
+    from humanx_jax.config import from_dict
+
+    meta = ckpt.read_meta(directory, step)
+    if meta.get("kind") not in KINDS:
+        raise ckpt.CheckpointError(f"{directory}: not a baseline checkpoint (kind="
+                                   f"{meta.get('kind')})")
+    if meta.get("cond_dim") != COND_DIM or meta.get("feature_dim") != rep.FEATURE_DIM:
+        raise ckpt.CheckpointError(f"{directory}: feature sizes {meta.get('cond_dim')}/"
+                                   f"{meta.get('feature_dim')} do not match this code's "
+                                   f"{COND_DIM}/{rep.FEATURE_DIM}")
+    model = make_model(from_dict(meta["config"]))
+    state, meta, _ = ckpt.restore(directory, step=step)
+    params = state["ema"] if use_ema else state["params"]
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    stats = {key: jnp.asarray(v, jnp.float32) for key, v in state["stats"].items()}
+    return model, params, stats, meta

@@ -43,9 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from humanx_jax.skeleton import NUM_JOINTS, REST_POSITIONS
+from humanx_jax.skeleton import FPS, NUM_JOINTS, REST_POSITIONS
 
-FPS = 30.0
 ANKLE_JOINTS = (7, 8)
 FOOT_JOINTS = (10, 11)
 KNEE_JOINTS = (4, 5)

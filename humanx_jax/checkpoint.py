@@ -1,4 +1,8 @@
-"""Orbax checkpoints: one pytree of arrays (``state``) plus JSON metadata (``meta``) per step.
+"""Orbax checkpoints: one pytree of arrays (``state``) plus JSON metadata (``meta``) per step,
+and where the shipped checkpoints are (``ASSETS``, the default planner / tracker / evaluator
+folders, whether physics is on by default: :func:`use_physics`). The loaders sit beside what
+they load: ``planner.checkpoint.load_planner``, ``policy.load_tracker``,
+``eval.evaluator.Evaluator.load``; ``interaction.load_interaction`` composes them.
 
 Orbax writes each step into a temporary folder and renames it when complete, so a run killed at
 any moment leaves the previous steps intact and never a half-written one that looks finished.
@@ -8,6 +12,7 @@ Errors are reported as :class:`CheckpointError` with the folder and what is wron
 from __future__ import annotations
 
 import logging
+import os
 from pathlib import Path
 
 import jax
@@ -16,6 +21,12 @@ import orbax.checkpoint as ocp
 
 # Orbax logs every save at INFO; keep the console for progress bars.
 logging.getLogger("absl").setLevel(logging.WARNING)
+
+ASSETS = Path(__file__).resolve().parent / "assets"
+DEFAULT_PLANNER = ASSETS / "planner"
+DEFAULT_TRACKER = ASSETS / "tracker"
+DEFAULT_EVALUATOR = ASSETS / "evaluator"
+TRACKER_ENV = "HUMANX_TRACKER"   # overrides the shipped tracker: a checkpoint folder, or "none"
 
 
 class CheckpointError(RuntimeError):
@@ -124,3 +135,42 @@ def _flatten(tree, prefix=""):
             yield from _flatten(v, f"{prefix}/{i}")
     else:
         yield prefix, tree
+
+
+# ----------------------------------------------------------------------------- shipped assets
+def default_planner_path() -> Path:
+    """The shipped planner checkpoint folder (an error naming the fix when it is missing)."""
+    if not DEFAULT_PLANNER.exists():
+        raise FileNotFoundError(
+            f"no planner checkpoint at {DEFAULT_PLANNER}; train one with `humanx train planner` "
+            "and pass --checkpoint RUN/checkpoints")
+    return DEFAULT_PLANNER
+
+
+def default_tracker_path() -> Path:
+    """The tracker used when ``--tracker`` is not given: ``$HUMANX_TRACKER`` when set (``none``:
+    no default tracker, so the kinematic reactor unless ``--tracker`` is passed), else the
+    shipped checkpoint ``humanx_jax/assets/tracker``. The path may not exist."""
+    env = os.environ.get(TRACKER_ENV)
+    if env is not None:
+        return Path(f"{TRACKER_ENV}=none") if env.strip().lower() in ("", "none") else Path(env)
+    return DEFAULT_TRACKER
+
+
+def use_physics(physics: bool | None, tracker) -> tuple[bool, Path | None]:
+    """Resolve ``--physics/--no-physics`` (None: not given) and ``--tracker``.
+
+    -> (physics on?, tracker path or None). Physics is on by default when a tracker checkpoint
+    exists; ``--physics`` without one is an error.
+    """
+    path = Path(tracker) if tracker else default_tracker_path()
+    if tracker and not path.exists():
+        raise FileNotFoundError(f"--tracker {tracker}: no such checkpoint folder")
+    present = path.exists()
+    if physics is None:
+        return present, path if present else None
+    if physics and not present:
+        raise FileNotFoundError(
+            f"--physics needs a tracker checkpoint: none at {path}; train one with "
+            "`humanx train tracker` and pass --tracker RUN/checkpoints (or use --no-physics)")
+    return bool(physics), path if present else None

@@ -10,6 +10,8 @@ import argparse
 import importlib
 import sys
 
+from humanx_jax.config import DEFAULT_REPLAN_EVERY
+
 
 def _lazy(target: str):
     """``module:function`` resolved at call time."""
@@ -27,11 +29,8 @@ def _config_args(p: argparse.ArgumentParser):
                    help="override a config value, e.g. --set planner_train.batch=32 (repeatable)")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="humanx", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-
-    # humanx data ...
+def _add_data(sub):
+    """``humanx data``: datasets: synth, convert, check."""
     data = sub.add_parser("data", help="datasets: synthesise, convert, check")
     dsub = data.add_subparsers(dest="data_command", required=True)
     p = dsub.add_parser("synth", help="write the built-in procedural two-person dataset")
@@ -60,13 +59,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print JSON instead of a table")
     p.set_defaults(func=_lazy("humanx_jax.data.commands:cmd_check"))
 
-    # humanx bench ...
+
+def _add_bench(sub):
+    """``humanx bench``: benchmarks."""
     bench = sub.add_parser("bench", help="benchmarks (results go to benchmarks/NOTES.md by hand)")
     bsub = bench.add_subparsers(dest="bench_command", required=True)
     p = bsub.add_parser("data", help="featurise a synthetic set of InterHuman's size")
     p.add_argument("--frames", type=int, default=1_700_000)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_lazy("humanx_jax.bench:bench_data"))
+    p.set_defaults(func=_lazy("humanx_jax.bench.data:bench_data"))
     p = bsub.add_parser("planner", help="planner window latency and throughput")
     _config_args(p)
     p.add_argument("--batch", type=int, nargs="*", default=[1, 1024])
@@ -82,9 +83,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fps", type=float, default=None)
     p.add_argument("--text", default=None)
     p.add_argument("--checkpoint", default=None)
-    p.add_argument("--replan-every", type=int, default=10)
+    p.add_argument("--replan-every", type=int, default=DEFAULT_REPLAN_EVERY)
     p.add_argument("--json", action="store_true")
-    p.set_defaults(func=_lazy("humanx_jax.bench_serve:bench_serve"))
+    p.set_defaults(func=_lazy("humanx_jax.bench.serve:bench_serve"))
 
     p = bsub.add_parser("env", help="tracking env control steps/s (physics only, with policy)")
     _config_args(p)
@@ -107,9 +108,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--random-tracker", dest="random_tracker", action="store_true",
                    help="time with a randomly initialised tracker of the config's size "
                         "(no checkpoint needed; timing only)")
-    p.set_defaults(func=_lazy("humanx_jax.bench_step:cmd_bench_step"))
+    p.set_defaults(func=_lazy("humanx_jax.bench.step:cmd_bench_step"))
 
-    # humanx train ...
+
+def _add_train(sub):
+    """``humanx train``: training."""
     train = sub.add_parser("train", help="training")
     tsub = train.add_subparsers(dest="train_command", required=True)
     p = tsub.add_parser("planner", help="scheduled training of the interaction diffusion planner")
@@ -172,7 +175,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mine-boost", dest="mine_boost", type=float, default=4.0)
     p.set_defaults(func=_lazy("train.campaign:cmd_train_campaign"))
 
-    # humanx eval
+
+def _add_eval(sub):
+    """``humanx eval``: evaluation and the results table."""
     p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")
     p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
     p.add_argument("--evaluator", default=None, help="evaluator checkpoint (default: shipped)")
@@ -188,8 +193,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also a row through the tracker and MJX (default: when a tracker "
                         "checkpoint is present)")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
-    p.add_argument("--replan-every", dest="replan_every", type=int, default=10,
-                   help="physics row: frames between plans")
+    p.add_argument("--replan-every", dest="replan_every", type=int,
+                   default=DEFAULT_REPLAN_EVERY, help="physics row: frames between plans")
     p.add_argument("--json", default=None, help="write every number as JSON")
     p.add_argument("--report", default=None, help="write DIR/results.md")
     p.set_defaults(func=_lazy("eval.sweep:cmd_eval"))
@@ -214,9 +219,10 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--quiet", action="store_true", help="no progress bars")
     t.set_defaults(func=_lazy("eval.table:cmd_eval_table"))
 
-    # humanx react
+
+def _add_react(sub):
+    """``humanx react``: the main job."""
     p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
-    _config_args(p)
     p.add_argument("--actor", required=True, help="actor motion file (BVH, npz, ...)")
     p.add_argument("--out", required=True, help="output npz (actor + reactor)")
     p.add_argument("--text", default=None, help="text prompt (default: none)")
@@ -230,13 +236,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-physics", dest="physics", action="store_false")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
-                   help="physics: frames between plans (default 10)")
+                   help=f"physics: frames between plans (default {DEFAULT_REPLAN_EVERY})")
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
-    # humanx serve
+
+def _add_serve(sub):
+    """``humanx serve``: live mode."""
     p = sub.add_parser("serve", help="live mode: WebSocket actor stream in, reactor out at 30 Hz, "
                        "browser viewer")
     p.add_argument("--actor", default=None,
@@ -250,7 +258,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--text", default=None, help="initial prompt (default: the source's text)")
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--replan-every", type=int, default=10, help="frames between plans")
+    p.add_argument("--replan-every", type=int, default=DEFAULT_REPLAN_EVERY,
+                   help="frames between plans")
     p.add_argument("--physics", dest="physics", action="store_true", default=None,
                    help="reactor from the MJX tracker (default: on when a tracker is present)")
     p.add_argument("--no-physics", dest="physics", action="store_false")
@@ -260,7 +269,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "default), off, UX,UY,UZ,FLOOR or a JSON file (PROTOCOL.md)")
     p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
-    # humanx demo
+
+def _add_demo(sub):
+    """``humanx demo``: the main job on built-in data."""
     p = sub.add_parser("demo",
                        help="the main job on built-in data: plan a reactor, write npz + video")
     p.add_argument("--out", default="out/demo", help="output folder")
@@ -270,6 +281,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", default=None, help="planner checkpoint (default: shipped)")
     p.add_argument("--no-video", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_demo"))
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="humanx", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    for add in (_add_data, _add_bench, _add_train, _add_eval, _add_react, _add_serve, _add_demo):
+        add(sub)
     return ap
 
 

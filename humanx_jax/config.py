@@ -14,6 +14,9 @@ from typing import Any
 import yaml
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
+# Frames between plan starts in the interaction step (react --physics, eval's physics rows,
+# serve): 0.33 s at 30 fps (the paper's is 2 s); --replan-every overrides it everywhere.
+DEFAULT_REPLAN_EVERY = 10
 
 
 @dataclasses.dataclass(frozen=True)
@@ -48,7 +51,6 @@ class DenoiserConfig:
     hidden: int = 256
     heads: int = 4
     mlp_ratio: float = 4.0
-    dropout: float = 0.0
     text_dim: int = 384
     dtype: str = "float32"       # compute dtype: float32 | bfloat16
 
@@ -216,12 +218,35 @@ class Config:
     distill: DistillConfig = DistillConfig()
 
 
+# Fields that were accepted but never read, removed since: (section, key) -> the value every
+# config and checkpoint held. A saved config with that value still loads (the key is dropped);
+# another value is an error (it never did anything). ``with_retired`` puts them back for the
+# hashes of eval/table.py, so earlier result tables stay resumable.
+RETIRED = {("denoiser", "dropout"): 0.0}
+_RETIRED_BY_CLASS = {(type(getattr(Config(), sec)).__name__, key): val
+                     for (sec, key), val in RETIRED.items()}
+
+
+def with_retired(d: dict) -> dict:
+    """A :func:`to_dict` dict with the retired fields at their old value (for stable hashes)."""
+    for (section, key), val in RETIRED.items():
+        if section in d:
+            d[section].setdefault(key, val)
+    return d
+
+
 def _build(cls, values: dict[str, Any], where: str):
     if not isinstance(values, dict):
         raise ValueError(f"config {where}: expected a mapping, got {values!r}")
     fields = {f.name: f for f in dataclasses.fields(cls)}
     kwargs = {}
     for key, val in values.items():
+        retired = _RETIRED_BY_CLASS.get((cls.__name__, key), ...)
+        if key not in fields and retired is not ...:
+            if val != retired:
+                raise ValueError(f"config {where}: {key!r} was never implemented and is gone "
+                                 f"(only {retired!r} is accepted, for old checkpoints)")
+            continue
         if key not in fields:
             raise ValueError(f"config {where}: unknown key {key!r} (known: {sorted(fields)})")
         default = getattr(cls(), key)

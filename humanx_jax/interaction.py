@@ -10,31 +10,30 @@ retraces (``system.step_jit`` is that function; ``system.traces`` counts its tra
 
 Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
 
-1. **Replan** (``lax.cond``) when ``n >= h`` and ``(n - h) % replan_every == 0``: the planner
-   (``Planner.sample_window``, batch 1) sees the last h frames of the real actor and of the
-   reactor (frames n-h .. n-1; in physics mode the *simulated* reactor) and plans frames
-   n .. n+k-1 of both people. The plan's reactor rotations (local; joint 0 global) become the
-   tracking reference (:func:`reference_from_plan`): forward kinematics with the humanoid's own
-   bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the lowest corner of
-   the model's foot boxes put on the floor as ``envs.motion_lib`` does for clips, velocities
-   by forward finite differences inside the plan -- so the reference is what the tracker was
-   trained on. Plan i samples its noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s
-   window i, so the kinematic mode with ``replan_every = k`` is Algorithm 1 exactly); a
-   non-finite plan is replaced by holding the current target (``plan_bad``).
+1. **Replan** (:meth:`InteractionSystem.replan` under ``lax.cond``) when ``n >= h`` and ``(n - h) %
+   replan_every == 0``: the planner (``Planner.sample_window``, batch 1) sees the last h frames of
+   the real actor and of the reactor (frames n-h .. n-1; in physics mode the *simulated* reactor)
+   and plans frames n .. n+k-1 of both people. The plan's reactor rotations (local; joint 0 global)
+   become the tracking reference (:func:`reference_from_plan`): forward kinematics with the
+   humanoid's own bone offsets (``skeleton.rest_offsets(scale)``) from the plan's pelvis, the
+   lowest corner of the model's foot boxes put on the floor as ``envs.motion_lib`` does for clips,
+   velocities by forward finite differences inside the plan -- so the reference is what the tracker
+   was trained on. Plan i samples its noise with ``fold_in(state.rng, i)`` (as ``OnlinePlanner``'s
+   window i, so the kinematic mode with ``replan_every = k`` is Algorithm 1 exactly); a non-finite
+   plan is replaced by holding the current target (``plan_bad``).
 2. **Target**: the reference frame for n (``plan[n - plan_start]``, held at the plan's last
    frame if it runs out). **Warm-up**: before h actor frames exist there is no plan; the
    reactor stands the planner checkpoint's ``skeleton.warmup_distance`` in front of the first
-   actor frame, facing it (``planner.online.warmup_pose``, here in JAX) and the tracker holds
-   that pose.
-3. **Physics** (``use_physics=True``; :meth:`TrackerPhysics.track`, shared with the live
-   ``PhysicsStepper``): observation ``envs.tracking.observation(sim, goal=ref[n], real actor,
-   predicted actor, present)``, where the humanoid is at frame n-1 and the actors are those of
-   frame n-1 (as in training, where the observation pairs the humanoid with the actor of its own
-   frame); deterministic policy action; ``ctrl = pd_targets(qpos[7:], ref[n], action_scale *
-   clip(action))``; ``env_cfg.substeps`` MJX steps (``lax.fori_loop``). The simulated joints are the
-   reactor of frame n (in warm-up the humanoid's own standing pose, pelvis at
-   ``humanoid.standing_root_height``). ``use_physics=False``: the reactor is the kinematic plan
-   frame (the same code path without the tracker; for evaluation against the physics rows).
+   actor frame, facing it (``skeleton.warmup_pose``) and the tracker holds that pose.
+3. **Physics** (``use_physics=True``; :meth:`TrackerPhysics.track`): observation
+   ``envs.tracking.observation(sim, goal=ref[n], real actor, predicted actor, present)``, where the
+   humanoid is at frame n-1 and the actors are those of frame n-1 (as in training, where the
+   observation pairs the humanoid with the actor of its own frame); deterministic policy action;
+   ``ctrl = pd_targets(qpos[7:], ref[n], action_scale * clip(action))``; ``env_cfg.substeps`` MJX
+   steps (``lax.fori_loop``). The simulated joints are the reactor of frame n (in warm-up the
+   humanoid's own standing pose, pelvis at ``humanoid.standing_root_height``).
+   ``use_physics=False``: the reactor is the kinematic plan frame (the same code path without the
+   tracker; for evaluation against the physics rows).
 4. **Failure** (physics): non-finite qpos/qvel, the pelvis more than ``fall_drop`` (0.4 m x
    scale) below the reference's, or the mean joint distance to the reference above
    ``fail_distance`` (0.5 m, PHC's evaluation rule) resets the humanoid to the standing pose at
@@ -49,16 +48,22 @@ plan start are the same for every interaction, so they stay unbatched inside the
 replan ``lax.cond`` stays a real branch (a batched predicate would turn it into a select that
 runs the planner on every frame). Use it from eval/ like this::
 
-    planner, p_params, stats, _ = train.planner.load_planner(planner_dir)
+    planner, p_params, stats, _ = humanx_jax.planner.checkpoint.load_planner(planner_dir)
     tracker = humanx_jax.policy.load_tracker(tracker_dir)
     system = InteractionSystem(planner, tracker_physics(tracker), replan_every=10)
     params = system.params(p_params, stats, tracker.params)
     out = system.rollout_jit(params, actor (B, T, 22, 3), text (B, E), has_text (B,), rng)
     out["reactor"]  # (B, T, 22, 3) simulated reactor; out["plan"] the kinematic plan frames
 
-(``humanx_jax.react.load_interaction`` does the loading, shipped checkpoints by default, and
-returns the prompt embedder too.) ``use_physics=False`` gives the kinematic rows from the same
-code.
+(:func:`load_interaction` does the loading, shipped checkpoints by default, and returns the
+prompt embedder too.) ``use_physics=False`` gives the kinematic rows from the same code.
+
+**The two halves.** ``step`` is :meth:`InteractionSystem.replan` (the planner: state -> a new
+:class:`Plan`) under the replan ``lax.cond``, then :meth:`InteractionSystem.track_frame` (one
+frame given a plan: steps 2-5 above). The batch rollout calls both inside its ``lax.scan``; a
+live loop runs ``replan_jit`` in its planner thread and ``track_frame_jit`` at 30 Hz, so that
+the live reactor is the reactor measured here (branch ``issue26-live-loop``; not yet the
+shipped ``humanx_jax.live.loop``).
 
 Shapes: h = ``planner.h`` (20), k = ``planner.k`` (40), E = the text embedding size.
 """
@@ -76,6 +81,7 @@ from mujoco import mjx
 
 from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
+from humanx_jax.config import DEFAULT_REPLAN_EVERY
 from humanx_jax.planner.model import Planner
 
 from envs import humanoid as H
@@ -83,7 +89,7 @@ from envs import motion_lib as ML
 from envs import tracking as T
 
 NJ = S.NUM_JOINTS
-FPS = 30.0
+FPS = S.FPS
 FLOOR_SHIFT_MAX = 0.15      # m: a plan's floor correction is clipped to +-this (garbage plans)
 
 
@@ -153,20 +159,15 @@ def reference_from_plan(reactor, reactor_rot, scale: float, floor: bool = True) 
 
 
 def warmup_xy_yaw(actor_frame, distance: float = S.WARMUP_DISTANCE):
-    """Where the waiting reactor stands: ``distance`` m in front of the actor, facing it.
-    actor_frame: (22, 3) -> (xy (2,), yaw ()). (planner.online.warmup_pose in JAX.)"""
-    yaw = S.heading_yaw(actor_frame)
-    xy = actor_frame[0, :2] + distance * jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
-    return xy, yaw + jnp.pi
+    """``skeleton.warmup_placement``: (xy (2,), yaw ()) of the waiting reactor. actor_frame:
+    (22, 3)."""
+    return S.warmup_placement(actor_frame, distance)
 
 
 def warmup_joints(actor_frame, scale: float, distance: float = S.WARMUP_DISTANCE):
-    """The planner-side warm-up pose (skeleton.standing_pose facing the actor, as
-    planner.online.warmup_pose). actor_frame: (22, 3) -> (22, 3)."""
-    xy, yaw = warmup_xy_yaw(actor_frame, distance)
-    root = jnp.concatenate([xy, jnp.full((1,), S.REST_POSITIONS[0, 2] * scale)])
-    pos, _ = S.forward_kinematics(_standing_quats(yaw), root, S.rest_offsets(scale))
-    return pos
+    """The planner-side warm-up pose (``skeleton.warmup_pose``). actor_frame: (22, 3) ->
+    (22, 3)."""
+    return S.warmup_pose(actor_frame, scale, distance)
 
 
 def _select(pred, a, b):
@@ -184,7 +185,7 @@ def _push(hist, x):
 
 
 # --------------------------------------------------------------------------------------------
-# The tracker + physics (shared by the interaction step and the live PhysicsStepper)
+# The tracker + physics
 @dataclasses.dataclass(frozen=True, eq=False)
 class TrackerPhysics:
     """The MJX humanoid driven by the tracker policy: static pieces and one pure ``track``.
@@ -267,25 +268,45 @@ class TrackerPhysics:
 
 # --------------------------------------------------------------------------------------------
 @struct.dataclass
+class Plan:
+    """One plan of the planner (a pytree): what :meth:`InteractionSystem.replan` returns and
+    :meth:`InteractionSystem.track_frame` follows."""
+
+    reactor: jax.Array         # (k, 22, 3) the planner's reactor joints
+    actor: jax.Array           # (k, 22, 3) the predicted actor
+    ref: ML.Frame              # the plan as tracking reference (leading k axis)
+    start: jax.Array           # () int32 frame of the plan's frame 0 (-1: no plan yet)
+    count: jax.Array           # () int32 plans made so far in this interaction (this one incl.)
+    bad: jax.Array             # () int32 of those, non-finite plans replaced by a hold
+
+
+@struct.dataclass
 class InteractionState:
     """Everything one interaction carries from frame to frame (a pytree)."""
 
     actor_hist: jax.Array      # (h, 22, 3) real actor, frames t-h .. t-1
     pred_hist: jax.Array       # (h, 22, 3) predicted actor used for those frames
     reactor_hist: jax.Array    # (h, 22, 3) reactor output (simulated in physics mode)
-    plan_reactor: jax.Array    # (k, 22, 3) current plan: the planner's reactor joints
-    plan_actor: jax.Array      # (k, 22, 3) current plan: the predicted actor
-    plan_ref: ML.Frame         # the plan as tracking reference (leading k axis)
-    plan_start: jax.Array      # () int32 frame of the plan's frame 0 (-1: no plan yet)
+    plan: Plan                 # the plan frame t-1 followed (the warm-up hold before any)
     warm_ref: ML.Frame         # warm-up reference (standing, facing the first actor frame)
     warm_joints: jax.Array     # (22, 3) the planner-side warm-up pose
     data: object               # mjx.Data of the humanoid (the reactor's frame t-1)
     last_good: jax.Array       # (22, 3) last reactor output (always finite)
     t: jax.Array               # () int32 frames received so far
     events: jax.Array          # () int32 physics resets so far
-    replans: jax.Array         # () int32 plans made so far
-    bad_plans: jax.Array       # () int32 non-finite plans replaced by a hold
     rng: jax.Array             # PRNG key; plan i samples with fold_in(rng, i)
+
+    @property
+    def plan_start(self):
+        return self.plan.start
+
+    @property
+    def replans(self):
+        return self.plan.count
+
+    @property
+    def bad_plans(self):
+        return self.plan.bad
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -302,7 +323,7 @@ class InteractionSystem:
 
     planner: Planner
     physics: TrackerPhysics | None = None
-    replan_every: int = 10
+    replan_every: int = DEFAULT_REPLAN_EVERY
     use_physics: bool = True
     scale: float | None = None
     guidance: float | None = None
@@ -360,21 +381,30 @@ class InteractionSystem:
             data = self.physics.data_at(warm_ref)
         else:
             data = jnp.zeros(())
+        none = Plan(reactor=rep(warm, k), actor=rep(a0, k),
+                    ref=jax.tree_util.tree_map(lambda x: rep(x, k), warm_ref),
+                    start=jnp.int32(-1), count=jnp.int32(0), bad=jnp.int32(0))
         return InteractionState(
             actor_hist=rep(a0, h), pred_hist=rep(a0, h), reactor_hist=rep(reactor0, h),
-            plan_reactor=rep(warm, k), plan_actor=rep(a0, k),
-            plan_ref=jax.tree_util.tree_map(lambda x: rep(x, k), warm_ref),
-            plan_start=jnp.int32(-1), warm_ref=warm_ref, warm_joints=warm, data=data,
-            last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), replans=jnp.int32(0),
-            bad_plans=jnp.int32(0), rng=rng)
+            plan=none, warm_ref=warm_ref, warm_joints=warm, data=data,
+            last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), rng=rng)
 
-    # ---------------------------------------------------------------- the step
-    def _replan(self, params, s: InteractionState, text, has_text) -> InteractionState:
-        """Plan frames t .. t+k-1 from the histories. A non-finite plan is replaced by holding
-        the current target still (flagged by ``plan_bad`` in the step's output)."""
-        key = jax.random.fold_in(s.rng, s.replans)   # plan i's noise: as OnlinePlanner's window i
+    # ---------------------------------------------------------------- the two halves
+    def replan(self, params, state: InteractionState, text_embedding, has_text) -> Plan:
+        """The planner half: a plan of frames t .. t+k-1 from the histories (frames t-h ..
+        t-1) of ``state``. Pure; jit/vmap freely.
+
+        params: :meth:`params` dict; text_embedding: (E,); has_text: () 1/0. Plan i (i =
+        ``state.plan.count``) samples its noise with ``fold_in(state.rng, i)`` (as
+        ``OnlinePlanner``'s window i). A non-finite plan is replaced by holding the current
+        target still (counted in ``Plan.bad``). -> the new :class:`Plan` (``start = state.t``).
+        """
+        s, old = state, state.plan
+        text = jnp.asarray(text_embedding, jnp.float32)
+        has = jnp.asarray(has_text, jnp.float32)
+        key = jax.random.fold_in(s.rng, old.count)
         out = self.planner.sample_window(params["planner"], params["stats"], s.reactor_hist[None],
-                                         s.actor_hist[None], text[None], has_text[None], key,
+                                         s.actor_hist[None], text[None], has[None], key,
                                          guidance=self.guidance)
         reactor, actor, rot = out["reactor"][0], out["actor"][0], out["reactor_rot"][0]
         ok = (jnp.all(jnp.isfinite(reactor)) & jnp.all(jnp.isfinite(rot))
@@ -382,8 +412,8 @@ class InteractionSystem:
         ref = reference_from_plan(jnp.where(ok, reactor, 0.0), jnp.where(ok, rot, 1.0),
                                   self.body_scale)
         k = self.k
-        cur = _select(s.plan_start >= 0,
-                      _index(s.plan_ref, jnp.clip(s.t - s.plan_start, 0, k - 1)), s.warm_ref)
+        cur = _select(old.start >= 0,
+                      _index(old.ref, jnp.clip(s.t - old.start, 0, k - 1)), s.warm_ref)
         zero = jnp.zeros_like
         cur = cur.replace(joint_vel=zero(cur.joint_vel), joint_angvel=zero(cur.joint_angvel),
                           root_vel=zero(cur.root_vel),
@@ -392,13 +422,61 @@ class InteractionSystem:
         rep = lambda x: jnp.broadcast_to(x, (k,) + x.shape)  # noqa: E731
         hold = (rep(s.reactor_hist[-1]), rep(s.actor_hist[-1]), jax.tree_util.tree_map(rep, cur))
         plan_reactor, plan_actor, plan_ref = _select(ok, (reactor, actor, ref), hold)
-        # plan_start does not depend on the plan's values: it stays unbatched under rollout's vmap
-        return s.replace(plan_reactor=plan_reactor, plan_actor=plan_actor, plan_ref=plan_ref,
-                         plan_start=s.t, replans=s.replans + 1,
-                         bad_plans=s.bad_plans + (~ok).astype(jnp.int32))
+        # start does not depend on the plan's values: it stays unbatched under rollout's vmap
+        return Plan(reactor=plan_reactor, actor=plan_actor, ref=plan_ref, start=s.t,
+                    count=old.count + 1, bad=old.bad + (~ok).astype(jnp.int32))
 
+    def track_frame(self, params, state: InteractionState, plan: Plan, actor_frame):
+        """The tracker half: one frame (n = ``state.t``) of the interaction following ``plan``.
+        Pure; jit/vmap freely. The batch step calls it; a live loop calls it per tick.
+
+        params: :meth:`params` dict; plan: the Plan to follow (``state.plan``, or a newer one
+        from :meth:`replan`; frame n takes its frame ``n - plan.start``, held at its last);
+        actor_frame: (22, 3) the real actor's joints of frame n (world, Z up, metres).
+        Returns (state, out) with out as :meth:`step`'s.
+        """
+        a_in = jnp.asarray(actor_frame, jnp.float32)
+        actor_ok = jnp.all(jnp.isfinite(a_in))
+        actor = jnp.where(actor_ok, a_in, state.actor_hist[-1])
+        n = state.t
+        replanned = plan.count > state.plan.count
+        plan_bad = plan.bad > state.plan.bad
+
+        has_plan = plan.start >= 0
+        age = n - plan.start
+        i = jnp.clip(age, 0, self.k - 1)
+        ref = _select(has_plan, _index(plan.ref, i), state.warm_ref)
+        plan_joints = jnp.where(has_plan, plan.reactor[i], state.warm_joints)
+        pred_now = jnp.where(has_plan, plan.actor[i], actor)
+
+        if self.use_physics:
+            data, reactor, info = self.physics.track(params["tracker"], state.data, ref,
+                                                     state.actor_hist[-1], state.pred_hist[-1],
+                                                     state.last_good)
+            qpos = data.qpos
+            reset = info["reset"]
+        else:
+            data, reactor, reset = state.data, plan_joints, jnp.asarray(False)
+            qpos = jnp.zeros(7 + H.NUM_HINGES, jnp.float32)
+        good = jnp.all(jnp.isfinite(reactor))
+        reactor = jnp.where(good, reactor, state.last_good)
+        events = state.events + reset.astype(jnp.int32)
+        state = state.replace(
+            actor_hist=_push(state.actor_hist, actor), pred_hist=_push(state.pred_hist, pred_now),
+            reactor_hist=_push(state.reactor_hist, reactor), plan=plan, data=data,
+            last_good=reactor, t=n + 1, events=events)
+        out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
+                   qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad,
+                   warmup=~has_plan,
+                   reset=reset, actor_bad=~actor_ok, plan_exhausted=has_plan & (age >= self.k),
+                   plan_age=jnp.where(has_plan, age, -1).astype(jnp.int32), events=events,
+                   error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)))
+        return state, out
+
+    # ---------------------------------------------------------------- the step
     def step(self, params, state: InteractionState, actor_frame, text_embedding, has_text=None):
-        """One frame of the interaction. Pure; jit/vmap freely.
+        """One frame of the interaction: :meth:`replan` when frame n = ``state.t`` starts a plan
+        (``lax.cond``), then :meth:`track_frame`. Pure; jit/vmap freely.
 
         params: :meth:`params` dict; state: InteractionState; actor_frame: (22, 3) the real
         actor's joints of this frame (world, Z up, metres); text_embedding: (E,) prompt
@@ -415,47 +493,11 @@ class InteractionSystem:
         text = jnp.asarray(text_embedding, jnp.float32)
         has = (jnp.any(text != 0.0) if has_text is None else jnp.asarray(has_text) > 0)
         has = has.astype(jnp.float32)
-        a_in = jnp.asarray(actor_frame, jnp.float32)
-        actor_ok = jnp.all(jnp.isfinite(a_in))
-        actor = jnp.where(actor_ok, a_in, state.actor_hist[-1])
         n = state.t
-
         due = (n >= self.h) & ((n - self.h) % self.replan_every == 0)
-        before, bad_before = state.replans, state.bad_plans
-        state = jax.lax.cond(due, lambda s: self._replan(params, s, text, has), lambda s: s, state)
-        replanned = state.replans > before
-        plan_bad = state.bad_plans > bad_before
-
-        has_plan = state.plan_start >= 0
-        age = n - state.plan_start
-        i = jnp.clip(age, 0, self.k - 1)
-        ref = _select(has_plan, _index(state.plan_ref, i), state.warm_ref)
-        plan_joints = jnp.where(has_plan, state.plan_reactor[i], state.warm_joints)
-        pred_now = jnp.where(has_plan, state.plan_actor[i], actor)
-
-        if self.use_physics:
-            data, reactor, info = self.physics.track(params["tracker"], state.data, ref,
-                                                     state.actor_hist[-1], state.pred_hist[-1],
-                                                     state.last_good)
-            qpos = data.qpos
-            reset = info["reset"]
-        else:
-            data, reactor, reset = state.data, plan_joints, jnp.asarray(False)
-            qpos = jnp.zeros(7 + H.NUM_HINGES, jnp.float32)
-        good = jnp.all(jnp.isfinite(reactor))
-        reactor = jnp.where(good, reactor, state.last_good)
-        events = state.events + reset.astype(jnp.int32)
-        state = state.replace(
-            actor_hist=_push(state.actor_hist, actor), pred_hist=_push(state.pred_hist, pred_now),
-            reactor_hist=_push(state.reactor_hist, reactor), data=data, last_good=reactor,
-            t=n + 1, events=events)
-        out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
-                   qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad,
-                   warmup=~has_plan,
-                   reset=reset, actor_bad=~actor_ok, plan_exhausted=has_plan & (age >= self.k),
-                   plan_age=jnp.where(has_plan, age, -1).astype(jnp.int32), events=events,
-                   error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)))
-        return state, out
+        plan = jax.lax.cond(due, lambda s: self.replan(params, s, text, has), lambda s: s.plan,
+                            state)
+        return self.track_frame(params, state, plan, actor_frame)
 
     @cached_property
     def step_jit(self):
@@ -468,27 +510,39 @@ class InteractionSystem:
     def init_jit(self):
         return jax.jit(self.init_state, compiler_options=self.compiler_options)
 
+    @cached_property
+    def replan_jit(self):
+        """``jax.jit(self.replan)`` (the live planner thread's call)."""
+        return jax.jit(self.replan, compiler_options=self.compiler_options)
+
+    @cached_property
+    def track_frame_jit(self):
+        """``jax.jit(self.track_frame)`` (the live loop's 30 Hz call)."""
+        return jax.jit(self.track_frame, compiler_options=self.compiler_options)
+
     # ---------------------------------------------------------------- batched rollouts
     @staticmethod
     def _axes(state: InteractionState):
         """vmap axes of a batch of states: 0 everywhere except the shared frame counter and
         plan start (unbatched, so the replan lax.cond keeps a scalar predicate)."""
         axes = jax.tree_util.tree_map(lambda _: 0, state)
-        return axes.replace(t=None, plan_start=None)
+        return axes.replace(t=None, plan=axes.plan.replace(start=None))
 
     def rollout(self, params, actor_seq, text, has_text, rng):
         """B interactions of T frames, all starting at frame 0.
 
         actor_seq: (B, T, 22, 3) real actor joints; text: (B, E) embeddings; has_text: (B,)
-        1/0; rng: one PRNG key (split per interaction). Pure; jit it (or use rollout_jit).
-        Returns the per-frame outputs of :meth:`step` stacked as (B, T, ...) plus
-        ``events`` (B,) total resets and ``replans`` (B,) plans made.
+        1/0; rng: one PRNG key (split per interaction), or (B, 2) one key per interaction (the
+        key ``init_state`` gets). Pure; jit it (or use rollout_jit).
+        Returns the per-frame outputs of :meth:`step` stacked as (B, T, ...) (the frame
+        axis second) plus ``total_events`` (B,) physics resets and ``total_replans`` (B,) plans
+        made in each interaction.
         """
         actor_seq = jnp.asarray(actor_seq, jnp.float32)
         b = actor_seq.shape[0]
-        keys = jax.random.split(rng, b)
+        keys = rng if jnp.ndim(rng) == 2 else jax.random.split(rng, b)
         s0 = jax.vmap(self.init_state)(actor_seq[:, 0], keys)
-        s0 = s0.replace(t=s0.t[0], plan_start=s0.plan_start[0])
+        s0 = s0.replace(t=s0.t[0], plan=s0.plan.replace(start=s0.plan.start[0]))
         axes = self._axes(s0)
         vstep = jax.vmap(self.step, in_axes=(None, axes, 0, 0, 0), out_axes=(axes, 0))
         text = jnp.asarray(text, jnp.float32)
@@ -541,3 +595,35 @@ def tracker_physics(tracker, **kw) -> TrackerPhysics:
         raise ValueError(f"tracker checkpoint: action size {tracker.meta.get('action_size')} "
                          f"!= the humanoid's {H.NUM_ACTUATORS}")
     return TrackerPhysics(tracker.networks, cfg, **kw)
+
+
+def load_interaction(planner_path=None, tracker_path=None,
+                     replan_every: int = DEFAULT_REPLAN_EVERY, physics: bool = True,
+                     compiler_options=None, guidance=None):
+    """(InteractionSystem, params, embed) from checkpoint folders.
+
+    planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
+    checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
+    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
+    """
+    from pathlib import Path
+
+    from humanx_jax import checkpoint as ckpt
+    from humanx_jax.planner.checkpoint import load_planner, prompt_embedder
+    from humanx_jax.policy import load_tracker
+
+    path = Path(planner_path) if planner_path else ckpt.default_planner_path()
+    planner, p_params, stats, _ = load_planner(path)
+    tracker = None
+    if physics or tracker_path:
+        tpath = Path(tracker_path) if tracker_path else ckpt.default_tracker_path()
+        if not tpath.exists():
+            raise FileNotFoundError(f"no tracker checkpoint at {tpath}")
+        tracker = load_tracker(tpath)
+    phys = tracker_physics(tracker) if tracker is not None else None
+    system = InteractionSystem(planner, phys, replan_every=int(replan_every),
+                               use_physics=bool(physics), compiler_options=compiler_options,
+                               guidance=guidance)
+    embed = prompt_embedder(planner)
+    params = system.params(p_params, stats, None if tracker is None else tracker.params)
+    return system, params, embed

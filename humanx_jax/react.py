@@ -27,82 +27,11 @@ import numpy as np
 
 os.environ.setdefault("MUJOCO_GL", "egl")   # before anything imports mujoco (offscreen video)
 
-ASSETS = Path(__file__).resolve().parent / "assets"
-DEFAULT_PLANNER = ASSETS / "planner"
-DEFAULT_TRACKER = ASSETS / "tracker"
-DEFAULT_REPLAN_EVERY = 10   # frames between plans in physics mode (as the live loop)
-
-
-def default_planner_path() -> Path:
-    if not DEFAULT_PLANNER.exists():
-        raise FileNotFoundError(
-            f"no planner checkpoint at {DEFAULT_PLANNER}; train one with `humanx train planner` "
-            "and pass --checkpoint RUN/checkpoints")
-    return DEFAULT_PLANNER
-
-
-TRACKER_ENV = "HUMANX_TRACKER"   # overrides the shipped tracker: a checkpoint folder, or "none"
-
-
-def default_tracker_path() -> Path:
-    """The tracker used when ``--tracker`` is not given: ``$HUMANX_TRACKER`` when set (``none``:
-    no default tracker, so the kinematic reactor unless ``--tracker`` is passed), else the
-    shipped checkpoint ``humanx_jax/assets/tracker``. The path may not exist."""
-    env = os.environ.get(TRACKER_ENV)
-    if env is not None:
-        return Path(f"{TRACKER_ENV}=none") if env.strip().lower() in ("", "none") else Path(env)
-    return DEFAULT_TRACKER
-
-
-def use_physics(physics: bool | None, tracker) -> tuple[bool, Path | None]:
-    """Resolve ``--physics/--no-physics`` (None: not given) and ``--tracker``.
-
-    -> (physics on?, tracker path or None). Physics is on by default when a tracker checkpoint
-    exists; ``--physics`` without one is an error.
-    """
-    path = Path(tracker) if tracker else default_tracker_path()
-    if tracker and not path.exists():
-        raise FileNotFoundError(f"--tracker {tracker}: no such checkpoint folder")
-    present = path.exists()
-    if physics is None:
-        return present, path if present else None
-    if physics and not present:
-        raise FileNotFoundError(
-            f"--physics needs a tracker checkpoint: none at {path}; train one with "
-            "`humanx train tracker` and pass --tracker RUN/checkpoints (or use --no-physics)")
-    return bool(physics), path if present else None
-
-
-def load_interaction(planner_path=None, tracker_path=None, replan_every: int = 10,
-                     physics: bool = True, compiler_options=None, guidance=None):
-    """(InteractionSystem, params, embed) from checkpoint folders (humanx_jax/interaction.py).
-
-    planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
-    checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
-    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
-    """
-    from humanx_jax.interaction import InteractionSystem, tracker_physics
-    from humanx_jax.policy import load_tracker
-    from humanx_jax.text import TextEncoder
-    from train.planner import load_planner
-
-    path = Path(planner_path) if planner_path else default_planner_path()
-    planner, p_params, stats, _ = load_planner(path)
-    tracker = None
-    if physics or tracker_path:
-        tpath = Path(tracker_path) if tracker_path else default_tracker_path()
-        if not tpath.exists():
-            raise FileNotFoundError(f"no tracker checkpoint at {tpath}")
-        tracker = load_tracker(tpath)
-    phys = tracker_physics(tracker) if tracker is not None else None
-    system = InteractionSystem(planner, phys, replan_every=int(replan_every),
-                               use_physics=bool(physics), compiler_options=compiler_options,
-                               guidance=guidance)
-    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
-    if enc.dim != system.text_dim:
-        raise ValueError(f"text encoder dim {enc.dim} != the planner's {system.text_dim}")
-    params = system.params(p_params, stats, None if tracker is None else tracker.params)
-    return system, params, enc.embed
+from humanx_jax.checkpoint import (ASSETS, DEFAULT_PLANNER, DEFAULT_TRACKER,  # noqa: F401
+                                   TRACKER_ENV, default_planner_path, default_tracker_path,
+                                   use_physics)
+from humanx_jax.config import DEFAULT_REPLAN_EVERY
+from humanx_jax.planner.checkpoint import load_online_planner  # noqa: F401
 
 
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,
@@ -124,6 +53,8 @@ def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEF
         raise ValueError(f"actor must be (T, 22, 3), got {actor.shape}")
     if not np.isfinite(actor).all():
         raise ValueError("actor motion contains NaN or infinite values")
+    from humanx_jax.interaction import load_interaction
+
     system, params, embed = load_interaction(checkpoint, tracker, replan_every=replan_every,
                                              physics=True)
     if actor.shape[0] < system.h + 1:
@@ -180,21 +111,6 @@ def physics_metrics(actor, res: dict) -> dict:
         "simulated": phys(sim), "kinematic_plan": phys(plan),
         "seconds": float(res["seconds"]),
     }
-
-
-def load_online_planner(checkpoint=None, seed: int = 0):
-    """(OnlinePlanner, meta) from a checkpoint folder (default: the shipped planner)."""
-    from humanx_jax.planner.online import OnlinePlanner
-    from humanx_jax.text import TextEncoder
-    from train.planner import load_planner
-
-    path = Path(checkpoint) if checkpoint else default_planner_path()
-    planner, params, stats, meta = load_planner(path)
-    enc = TextEncoder.load(planner.cfg.text.encoder, max_length=planner.cfg.text.max_length)
-    if enc.dim != planner.cfg.denoiser.text_dim:
-        raise ValueError(f"text encoder dim {enc.dim} != the planner's "
-                         f"{planner.cfg.denoiser.text_dim}")
-    return OnlinePlanner(planner, params, stats, enc.embed, seed=seed), meta
 
 
 def calibrate_actor(joints, setting="auto") -> tuple[np.ndarray, dict | None, str]:

@@ -72,9 +72,7 @@ from humanx_jax import rotations as R
 from humanx_jax.config import RepresentationConfig
 from humanx_jax.data import ik
 from humanx_jax.data.ops import foot_contacts
-from humanx_jax.skeleton import CONTACT_JOINTS, FOOT_JOINTS, NUM_JOINTS, heading_yaw
-
-FPS = 30.0
+from humanx_jax.skeleton import CONTACT_JOINTS, FOOT_JOINTS, FPS, NUM_JOINTS, heading_yaw
 
 
 def _s(a: int, b: int):

@@ -12,6 +12,8 @@ import numpy as np
 
 from humanx_jax import rotations as R
 
+FPS = 30.0   # frames per second of every motion in the project (loaders resample to it)
+
 JOINT_NAMES: tuple[str, ...] = (
     "pelvis", "L_hip", "R_hip", "spine1", "L_knee", "R_knee", "spine2", "L_ankle", "R_ankle",
     "spine3", "L_foot", "R_foot", "neck", "L_collar", "R_collar", "head", "L_shoulder",
@@ -183,17 +185,49 @@ def first_frame_distance(pairs) -> float:
     return float(np.median(d))
 
 
+_STANDING_QUATS = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (NUM_JOINTS, 1))
+_ARM = np.deg2rad(80.0)
+_STANDING_QUATS[16] = [np.cos(-_ARM / 2), np.sin(-_ARM / 2), 0.0, 0.0]  # left arm down (about +X)
+_STANDING_QUATS[17] = [np.cos(_ARM / 2), np.sin(_ARM / 2), 0.0, 0.0]    # right arm down
+
+
+def standing_pose_jnp(root_xy, yaw, scale: float = 1.0):
+    """:func:`standing_pose` as a traceable JAX function. root_xy: (2,); yaw: () -> (22, 3)."""
+    yaw = jnp.asarray(yaw, jnp.float32)
+    q = jnp.asarray(_STANDING_QUATS).at[0].set(
+        jnp.stack([jnp.cos(yaw / 2), 0.0 * yaw, 0.0 * yaw, jnp.sin(yaw / 2)]))
+    xy = jnp.asarray(root_xy, jnp.float32)
+    root = jnp.concatenate([xy, jnp.full((1,), REST_POSITIONS[0, 2] * scale, jnp.float32)])
+    pos, _ = forward_kinematics(q, root, rest_offsets(scale))
+    return pos
+
+
 def standing_pose(root_xy=(0.0, 0.0), yaw: float = 0.0, scale: float = 1.0) -> np.ndarray:
     """A relaxed standing pose (arms down at the sides), feet on the floor. -> (22, 3).
 
     root_xy: pelvis position in the ground plane; yaw: facing direction about +Z (0 = +X).
     """
-    q = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (NUM_JOINTS, 1))
-    ang = np.deg2rad(80.0)
-    q[16] = [np.cos(-ang / 2), np.sin(-ang / 2), 0.0, 0.0]  # left arm down (about +X)
-    q[17] = [np.cos(ang / 2), np.sin(ang / 2), 0.0, 0.0]    # right arm down
+    q = _STANDING_QUATS.copy()
     q[0] = [np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)]
     off = rest_offsets(scale)
     root = np.array([root_xy[0], root_xy[1], REST_POSITIONS[0, 2] * scale], np.float32)
     pos, _ = forward_kinematics(q, root, off)
     return np.asarray(pos, np.float32)
+
+
+def warmup_placement(actor_frame, distance: float = WARMUP_DISTANCE):
+    """Where the waiting reactor stands: ``distance`` m in front of the actor, facing it.
+    actor_frame: (22, 3) -> (pelvis ground position xy (2,), facing yaw ()). Traceable."""
+    a = jnp.asarray(actor_frame, jnp.float32)
+    yaw = heading_yaw(a)
+    xy = a[0, :2] + distance * jnp.stack([jnp.cos(yaw), jnp.sin(yaw)])
+    return xy, yaw + jnp.pi
+
+
+def warmup_pose(actor_frame, scale: float = 1.0, distance: float = WARMUP_DISTANCE):
+    """The warm-up pose (the paper's "masked prefix"): until h actor frames exist the reactor
+    stands :func:`standing_pose` ``distance`` m in front of ``actor_frame`` (22, 3), facing it.
+    The one definition, used by the online planner, the interaction step, the live loop and the
+    sweep. Traceable (jit/vmap); returns a JAX array (22, 3)."""
+    xy, yaw = warmup_placement(actor_frame, distance)
+    return standing_pose_jnp(xy, yaw, scale)

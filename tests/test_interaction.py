@@ -107,7 +107,7 @@ def test_warmup_distance_comes_from_the_planner_checkpoint():
     from humanx_jax import checkpoint as ckpt
     from humanx_jax.config import from_dict
     from humanx_jax.planner.online import OnlinePlanner
-    from humanx_jax.react import default_planner_path
+    from humanx_jax.checkpoint import default_planner_path
 
     # hand case: median of the first-frame pelvis distances 1, 2 and 4 m (later frames ignored)
     def pair(d):

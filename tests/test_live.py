@@ -31,7 +31,7 @@ def _strict(text: str) -> dict:
 
 @pytest.fixture(scope="module")
 def online():
-    from humanx_jax.react import load_online_planner
+    from humanx_jax.planner.checkpoint import load_online_planner
 
     o, _ = load_online_planner()
     LiveLoop(o, StreamSource()).warm_up()

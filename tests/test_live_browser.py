@@ -63,7 +63,7 @@ def _masks(png: bytes):
 def served():
     from humanx_jax.live.loop import LiveLoop
     from humanx_jax.live.server import LiveServer, make_source, start_in_thread
-    from humanx_jax.react import load_online_planner
+    from humanx_jax.planner.checkpoint import load_online_planner
 
     online, _ = load_online_planner()
     src = make_source("synthetic:handshake:7")

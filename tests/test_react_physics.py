@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from humanx_jax import checkpoint as ckpt
 from humanx_jax import react
 from humanx_jax.skeleton import WARMUP_DISTANCE
 from tests.physics_utils import random_tracker, save_planner, tiny_planner
@@ -37,7 +38,7 @@ def ckpts(tmp_path_factory):
 
 def test_physics_switch_resolution(tmp_path, monkeypatch):
     monkeypatch.delenv(react.TRACKER_ENV)                       # the shipped default decides
-    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
+    monkeypatch.setattr(ckpt, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     assert react.use_physics(None, None) == (False, None)       # no tracker: kinematic
     assert react.use_physics(False, None) == (False, None)
     with pytest.raises(FileNotFoundError, match="--physics needs a tracker"):
@@ -47,19 +48,19 @@ def test_physics_switch_resolution(tmp_path, monkeypatch):
     (tmp_path / "trk").mkdir()
     assert react.use_physics(None, tmp_path / "trk") == (True, tmp_path / "trk")  # default on
     assert react.use_physics(False, tmp_path / "trk")[0] is False
-    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "trk")               # "shipped"
+    monkeypatch.setattr(ckpt, "DEFAULT_TRACKER", tmp_path / "trk")               # "shipped"
     assert react.use_physics(None, None) == (True, tmp_path / "trk")
     monkeypatch.setenv(react.TRACKER_ENV, "none")                # HUMANX_TRACKER overrides it
     assert react.use_physics(None, None) == (False, None)
     monkeypatch.setenv(react.TRACKER_ENV, str(tmp_path / "trk"))
-    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
+    monkeypatch.setattr(ckpt, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     assert react.use_physics(None, None) == (True, tmp_path / "trk")
 
 
 def test_physics_flag_without_tracker_is_a_clear_error(ckpts, tmp_path, monkeypatch, capsys):
     from humanx_jax.cli import main
 
-    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
+    monkeypatch.setattr(ckpt, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     rc = main(["react", "--actor", str(ckpts / "actor.npz"), "--out", str(tmp_path / "o.npz"),
                "--checkpoint", str(ckpts / "planner"), "--physics"])
     err = capsys.readouterr().err
@@ -71,7 +72,7 @@ def test_no_tracker_falls_back_to_kinematic_with_a_note(ckpts, tmp_path, monkeyp
     from humanx_jax.cli import main
     from humanx_jax.motion import load_npz
 
-    monkeypatch.setattr(react, "DEFAULT_TRACKER", tmp_path / "no_tracker")
+    monkeypatch.setattr(ckpt, "DEFAULT_TRACKER", tmp_path / "no_tracker")
     out = tmp_path / "kin.npz"
     rc = main(["react", "--actor", str(ckpts / "actor.npz"), "--out", str(out),
                "--checkpoint", str(ckpts / "planner"), "--frames", "20"])

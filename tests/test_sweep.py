@@ -19,7 +19,7 @@ def test_sweep_rows_and_report(tmp_path, capsys, monkeypatch):
         assert np.isfinite(ours[key]["mean"]) and ours[key]["ci95"] >= 0, key
     assert ours["fid"]["mean"] > 0
     table = markdown_table(res)
-    assert "ground truth" in table and "Physics: skating_mm" in table
+    assert "ground truth" in table and "Physics: Skate. (mm)" in table
     # the prompts are in the text cache now: the planner and the evaluator read them from there,
     # so a machine without the encoder package (the GPU image) runs the sweep
     from humanx_jax.text import TextEncoder

@@ -281,7 +281,7 @@ def test_physics_row_through_the_interaction_rollout(tmp_path):
     from eval import sweep
     from eval.evaluator import Evaluator
     from eval.table import RowSpec, physics_react_fn, physics_unavailable
-    from humanx_jax.react import ASSETS
+    from humanx_jax.checkpoint import ASSETS
     from physics_utils import random_tracker, standing_pair, tiny_planner
 
     missing = RowSpec(name="p", physics=True, tracker=str(tmp_path / "none"))

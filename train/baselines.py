@@ -31,9 +31,10 @@ import optax
 from tqdm.auto import tqdm
 
 from humanx_jax import baselines as B
+from humanx_jax.baselines import load_baseline  # noqa: F401 (beside the models)
 from humanx_jax import checkpoint as ckpt
 from humanx_jax import representation as rep
-from humanx_jax.config import Config, from_dict, to_dict
+from humanx_jax.config import Config, to_dict
 from humanx_jax.planner import diffusion
 from humanx_jax.planner.model import normalise
 
@@ -221,21 +222,3 @@ def train_baseline(cfg: Config, out_dir=None, data_dir=None, resume: bool = Fals
     return {"step": int(state["step"]), "total": total, "metrics": last,
             "checkpoints": str(ckpt_dir), "seconds": time.time() - t_start,
             "finished": int(state["step"]) >= total}
-
-
-def load_baseline(directory, step=None, use_ema: bool = True):
-    """(model, params, stats, meta) from a baseline checkpoint folder."""
-    meta = ckpt.read_meta(directory, step)
-    if meta.get("kind") not in B.KINDS:
-        raise ckpt.CheckpointError(f"{directory}: not a baseline checkpoint (kind="
-                                   f"{meta.get('kind')})")
-    if meta.get("cond_dim") != B.COND_DIM or meta.get("feature_dim") != rep.FEATURE_DIM:
-        raise ckpt.CheckpointError(f"{directory}: feature sizes {meta.get('cond_dim')}/"
-                                   f"{meta.get('feature_dim')} do not match this code's "
-                                   f"{B.COND_DIM}/{rep.FEATURE_DIM}")
-    model = B.make_model(from_dict(meta["config"]))
-    state, meta, _ = ckpt.restore(directory, step=step)
-    params = state["ema"] if use_ema else state["params"]
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
-    stats = {key: jnp.asarray(v, jnp.float32) for key, v in state["stats"].items()}
-    return model, params, stats, meta

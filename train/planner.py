@@ -51,6 +51,7 @@ from humanx_jax.config import Config, load_config, to_dict
 from humanx_jax.data import ik
 from humanx_jax.data import windows as windows_lib
 from humanx_jax.planner import diffusion
+from humanx_jax.planner.checkpoint import load_planner  # noqa: F401 (beside the planner)
 from humanx_jax.planner.losses import planner_loss
 from humanx_jax.planner.model import HIST_CLIP, Planner, denormalise, normalise
 
@@ -443,27 +444,6 @@ def _meta(cfg: Config, encoder_name: str, text_dim: int, extra=None):
             "feature_dim": rep.FEATURE_DIM, "text_encoder": encoder_name, "text_dim": text_dim}
     meta.update(extra or {})
     return meta
-
-
-def load_planner(directory, step=None, use_ema: bool = True):
-    """(planner, params, stats, meta) from a planner checkpoint folder (training or shipped)."""
-    from humanx_jax.config import from_dict
-
-    meta = ckpt.read_meta(directory, step)
-    if meta.get("kind") != "planner":
-        raise ckpt.CheckpointError(
-            f"{directory}: not a planner checkpoint (kind={meta.get('kind')})")
-    if meta.get("feature_dim") != rep.FEATURE_DIM:
-        raise ckpt.CheckpointError(
-            f"{directory}: feature size {meta.get('feature_dim')} does not match this code's "
-            f"{rep.FEATURE_DIM}")
-    cfg = from_dict(meta["config"])
-    planner = Planner(cfg)
-    state, meta, _ = ckpt.restore(directory, step=step)
-    params = state["ema"] if use_ema and "ema" in state else state["params"]
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
-    stats = {k: jnp.asarray(v, jnp.float32) for k, v in state["stats"].items()}
-    return planner, params, stats, meta
 
 
 def export_planner(src_dir, dst_dir, dtype=jnp.bfloat16):

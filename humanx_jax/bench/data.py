@@ -1,7 +1,4 @@
-"""``humanx bench ...``: benchmarks. Results are copied into benchmarks/NOTES.md by hand.
-
-Each benchmark is one function ``bench_<name>(args)`` taking the parsed CLI arguments.
-"""
+"""``humanx bench data``: featurising a synthetic set of InterHuman's size (windows/s)."""
 
 from __future__ import annotations
 
@@ -142,6 +139,3 @@ def _cpu_count() -> int:
     except AttributeError:  # pragma: no cover - non-Linux
         return os.cpu_count() or 1
 
-
-# The planner and live-loop benchmarks live beside their code: humanx_jax/planner/bench.py and
-# humanx_jax/bench_serve.py.

@@ -19,6 +19,8 @@ import time
 
 import numpy as np
 
+from humanx_jax.config import DEFAULT_REPLAN_EVERY
+
 
 def rss_mb() -> float:
     """Resident set size of this process in MiB (Linux /proc)."""
@@ -34,14 +36,14 @@ def _pct(v, q):
 
 
 def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpoint=None,
-              replan_every: int = 10, seed: int = 0, log=print) -> dict:
+              replan_every: int = DEFAULT_REPLAN_EVERY, seed: int = 0, log=print) -> dict:
     """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping). -> figures."""
     from websockets.sync.client import connect
 
     from humanx_jax.live.loop import LiveLoop, LoopConfig
     from humanx_jax.live.server import LiveServer, start_in_thread
     from humanx_jax.live.sources import StreamSource
-    from humanx_jax.react import load_online_planner
+    from humanx_jax.planner.checkpoint import load_online_planner
 
     joints = np.asarray(joints, np.float32)
     online, _ = load_online_planner(checkpoint, seed)
@@ -147,7 +149,8 @@ def bench_serve(args):
     print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}",
           flush=True)
     res = run_bench(src.joints, args.seconds, prompt, getattr(args, "checkpoint", None),
-                    getattr(args, "replan_every", 10), log=lambda *a: print(*a, flush=True))
+                    getattr(args, "replan_every", DEFAULT_REPLAN_EVERY),
+                    log=lambda *a: print(*a, flush=True))
     if getattr(args, "json", False):
         print(json.dumps(res))
         return 0

@@ -58,8 +58,9 @@ def bench_step(replan_every=(10, 20, 40), frames: int = 300, checkpoint=None, tr
 
     from humanx_jax.interaction import InteractionSystem, tracker_physics
     from humanx_jax.policy import load_tracker
-    from humanx_jax.react import builtin_example, default_planner_path, default_tracker_path
-    from train.planner import load_planner
+    from humanx_jax.checkpoint import default_planner_path, default_tracker_path
+    from humanx_jax.data.synth import generate_clip
+    from humanx_jax.planner.checkpoint import load_planner
 
     ppath = Path(checkpoint) if checkpoint else default_planner_path()
     planner, p_params, stats, _ = load_planner(ppath)
@@ -73,7 +74,7 @@ def bench_step(replan_every=(10, 20, 40), frames: int = 300, checkpoint=None, tr
                 "time with random weights of the default size")
         trk, tname = load_tracker(tpath), str(tpath)
     phys = tracker_physics(trk)
-    clip = builtin_example(kind, 7).actor.joints
+    clip = generate_clip(kind, 7).actor.joints
     reps = -(-(frames + planner.h) // len(clip))
     actor = jnp.asarray(np.concatenate([clip] * reps)[: frames + planner.h], jnp.float32)
     text = jnp.zeros((planner.cfg.denoiser.text_dim,), jnp.float32)

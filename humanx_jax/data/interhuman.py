@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from humanx_jax import rotations as R
-from humanx_jax.data import loaders
+from humanx_jax.data import readers
 from humanx_jax.motion import Interaction, Motion, MotionFormatError
 from humanx_jax.skeleton import NUM_JOINTS, REST_POSITIONS
 
@@ -81,7 +81,7 @@ def _convert(d6, joints):
 
 
 def _read_array(path: Path) -> np.ndarray:
-    arr = loaders.read_numpy(path, "InterHuman motion file")
+    arr = readers.read_numpy(path, "InterHuman motion file")
     if arr.ndim != 2 or arr.shape[1] != INTERHUMAN_DIM or arr.shape[0] < 1:
         raise MotionFormatError(
             f"{path}: an InterHuman person file must be (T, {INTERHUMAN_DIM}) with T >= 1, "
@@ -98,24 +98,24 @@ def read_interhuman_person(path, fps: float | None = None, sixd_layout: str = "c
     path: ``.../person{1,2}/<id>.npy`` of shape (T, 492). fps: source frame rate (default 30).
     sixd_layout: "columns" (default, the project's 6D) or "rows" (see the module docstring).
     -> Motion with joints (T, 22, 3) and rotations (T, 22, 4) (root derived from the hips);
-    leading/trailing frames with a missing value are NaN (``loaders.finish_single`` /
-    ``finish_pair`` trim them), interior gaps are filled (``loaders.finite_joints``).
+    leading/trailing frames with a missing value are NaN (``readers.finish_single`` /
+    ``finish_pair`` trim them), interior gaps are filled (``readers.finite_joints``).
     """
     path = Path(path)
     if sixd_layout not in ("columns", "rows"):
         raise ValueError(f"sixd_layout must be 'columns' or 'rows', got {sixd_layout!r}")
     arr = _read_array(path)
     t = arr.shape[0]
-    joints = loaders.finite_joints(arr[:, POSITION_COLUMNS].reshape(t, NUM_JOINTS, 3), path,
+    joints = readers.finite_joints(arr[:, POSITION_COLUMNS].reshape(t, NUM_JOINTS, 3), path,
                                    max_gap)
-    d6 = loaders.finite_rows(arr[:, ROTATION_COLUMNS].reshape(t, NUM_JOINTS - 1, 6), path,
+    d6 = readers.finite_rows(arr[:, ROTATION_COLUMNS].reshape(t, NUM_JOINTS - 1, 6), path,
                              "6D rotations (columns 186:312)", max_gap)
     norms = np.linalg.norm(d6.reshape(t, NUM_JOINTS - 1, 2, 3), axis=-1)
     if (norms < 1e-6).any():
         f, jnt = np.argwhere((norms < 1e-6).any(-1))[0]
         raise MotionFormatError(
             f"{path}: degenerate 6D rotation (a zero column) at frame {f}, joint {jnt + 1}")
-    local, root = loaders.call_bucketed(_convert, d6, joints)
+    local, root = readers.call_bucketed(_convert, d6, joints)
     if sixd_layout == "rows":
         local = local * np.array([1.0, -1.0, -1.0, -1.0], np.float32)  # conjugate = transpose
     rot = np.concatenate([root[:, None], local], axis=1)
@@ -132,7 +132,7 @@ def load_interhuman_person(path, fps: float | None = None, align_floor: bool = T
     the first frames to z = 0 (:func:`humanx_jax.data.ops.align_floor`).
     """
     m = read_interhuman_person(path, fps=fps, sixd_layout=sixd_layout, max_gap=max_gap, name=name)
-    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
+    return readers.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interhuman_clip(root, clip_id, swap: bool = False, fps: float | None = None,
@@ -156,15 +156,15 @@ def load_interhuman_clip(root, clip_id, swap: bool = False, fps: float | None = 
         raise MotionFormatError(
             f"{base / 'person1' / (clip_id + '.npy')} has {people[0].num_frames} frames but "
             f"{base / 'person2' / (clip_id + '.npy')} has {people[1].num_frames}")
-    text = loaders.read_lines(root / "annots" / f"{clip_id}.txt")
-    return loaders.finish_pair(people[0], people[1], actor_is_first=not swap, text=text,
+    text = readers.read_lines(root / "annots" / f"{clip_id}.txt")
+    return readers.finish_pair(people[0], people[1], actor_is_first=not swap, text=text,
                                name=clip_id, align_floor=align_floor, max_gap=max_gap,
                                sources=[base / p / f"{clip_id}.npy"
                                         for p in ("person1", "person2")])
 
 
 def _ids(path: Path) -> list[str]:
-    return list(loaders.read_lines(path))
+    return list(readers.read_lines(path))
 
 
 def interhuman_split(root, split: str) -> list[str]:

@@ -51,7 +51,7 @@ import numpy as np
 
 from humanx_jax import rotations as R
 from humanx_jax import skeleton
-from humanx_jax.data import loaders
+from humanx_jax.data import readers
 from humanx_jax.motion import Interaction, Motion, MotionFormatError
 from humanx_jax.skeleton import NUM_JOINTS, REST_POSITIONS
 
@@ -137,7 +137,7 @@ def _h5_fk_jit(root_orient, body_pose, trans, w):
 def _quats(root_orient, body_pose) -> np.ndarray:
     """smplx_to_quats on the host, compiled once per bucket of clip lengths."""
     w = y_up_matrix()
-    return loaders.call_bucketed(lambda a, b: _quats_jit(a, b, w), root_orient, body_pose)
+    return readers.call_bucketed(lambda a, b: _quats_jit(a, b, w), root_orient, body_pose)
 
 
 # --------------------------------------------------------------------------------------------
@@ -198,9 +198,9 @@ def _p1_acts(order, clip: str, root: Path | None) -> bool:
 def _texts(texts, clip: str, root: Path | None) -> tuple[str, ...]:
     """texts: None (``root/texts/<clip>.txt``), a folder of ``<clip>.txt``, or the lines."""
     if texts is None:
-        return () if root is None else loaders.read_lines(root / "texts" / f"{clip}.txt")
+        return () if root is None else readers.read_lines(root / "texts" / f"{clip}.txt")
     if isinstance(texts, (str, Path)) and Path(texts).is_dir():
-        return loaders.read_lines(Path(texts) / f"{clip}.txt")
+        return readers.read_lines(Path(texts) / f"{clip}.txt")
     if isinstance(texts, str):
         return (texts,)
     return tuple(str(t) for t in texts)
@@ -217,7 +217,7 @@ def interx_clips(root, split: str | None = None) -> list[str]:
         f = root / "splits" / f"{split}.txt"
         if not f.is_file():
             raise FileNotFoundError(f"{f}: no such Inter-X split file")
-        return list(dict.fromkeys(loaders.read_lines(f)))
+        return list(dict.fromkeys(readers.read_lines(f)))
     names: set[str] = set()
     for sub in ("skeletons", "motions"):
         d = root / sub
@@ -309,7 +309,7 @@ def read_interx_skeleton_person(path, fps: float | None = None, layout: str = "o
     path = Path(path)
     if layout not in ("optitrack", "smpl"):
         raise ValueError(f"layout must be 'optitrack' or 'smpl', got {layout!r}")
-    arr = loaders.read_numpy(path, "Inter-X skeleton file")
+    arr = readers.read_numpy(path, "Inter-X skeleton file")
     if arr.ndim != 3 or arr.shape[1:] != (SKELETON_JOINTS, 3) or arr.shape[0] < 1:
         raise MotionFormatError(
             f"{path}: an Inter-X skeleton file must be (T, {SKELETON_JOINTS}, 3) with T >= 1, "
@@ -318,7 +318,7 @@ def read_interx_skeleton_person(path, fps: float | None = None, layout: str = "o
     pts[~np.isfinite(pts)] = np.nan
     joints = optitrack_to_project(pts) if layout == "optitrack" else pts[:, :NUM_JOINTS]
     joints = joints * np.float32(_unit_scale(joints, unit, path))
-    joints = loaders.finite_joints(joints, path, max_gap)
+    joints = readers.finite_joints(joints, path, max_gap)
     return Motion(joints, fps=fps or INTERX_FPS, name=name or f"{path.parent.name}/{path.stem}")
 
 
@@ -328,7 +328,7 @@ def load_interx_skeleton_person(path, fps: float | None = None, layout: str = "o
     """One Inter-X skeleton file as a project Motion (30 fps, on the floor)."""
     m = read_interx_skeleton_person(path, fps=fps, layout=layout, unit=unit, max_gap=max_gap,
                                     name=name)
-    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
+    return readers.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interx_skeleton(root, clip: str, order=None, texts=None, fps: float | None = None,
@@ -347,7 +347,7 @@ def load_interx_skeleton(root, clip: str, order=None, texts=None, fps: float | N
     people = [read_interx_skeleton_person(root / "skeletons" / clip / f"{p}.npy", fps=fps,
                                           layout=layout, unit=unit, max_gap=max_gap,
                                           name=f"{clip}/{p}") for p in PEOPLE]
-    return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
+    return readers.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
                                text=_texts(texts, clip, root), name=clip, align_floor=align_floor,
                                max_gap=max_gap,
                                sources=[root / "skeletons" / clip / f"{p}.npy" for p in PEOPLE])
@@ -375,10 +375,10 @@ def _h5_person(data: np.ndarray, slot: int, path: Path, clip: str, fps: float, m
                name: str) -> Motion:
     aa = data[:, :, 3 * slot:3 * slot + 3]
     used = np.concatenate([aa[:, :NUM_JOINTS], aa[:, H5_TRANSLATION_ROW:]], axis=1)
-    used = loaders.finite_rows(used, f"{path}[{clip}]",
+    used = readers.finite_rows(used, f"{path}[{clip}]",
                                f"person {slot + 1} rotations/translation", max_gap)
     w = y_up_matrix()
-    joints, quats = loaders.call_bucketed(lambda a, b, c: _h5_fk_jit(a, b, c, w), used[:, 0],
+    joints, quats = readers.call_bucketed(lambda a, b, c: _h5_fk_jit(a, b, c, w), used[:, 0],
                                           used[:, 1:NUM_JOINTS], used[:, NUM_JOINTS])
     return Motion(joints, fps=fps, rotations=quats, name=name)
 
@@ -430,7 +430,7 @@ def load_interx_h5(h5_path, clip: str, texts=None, order=None, fps: float | None
     src_fps = fps or H5_FPS
     people = [_h5_person(data, s, h5_path, clip, src_fps, max_gap, f"{clip}/{p}")
               for s, p in enumerate(PEOPLE)]
-    return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, None),
+    return readers.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, None),
                                text=_texts(texts, clip, None), name=clip, align_floor=align_floor,
                                max_gap=max_gap,
                                sources=[f"{h5_path}[{clip}] {p}" for p in PEOPLE])
@@ -460,7 +460,7 @@ def read_smplx_params(path, max_gap: int = 5) -> dict[str, np.ndarray | str]:
     shapes, or long gaps, naming the file).
     """
     path = Path(path)
-    data = loaders.read_numpy(path, "Inter-X SMPL-X parameter file")
+    data = readers.read_numpy(path, "Inter-X SMPL-X parameter file")
     with data:
         missing = [k for k in ("root_orient", "pose_body", "trans") if k not in data.files]
         if missing:
@@ -487,7 +487,7 @@ def read_smplx_params(path, max_gap: int = 5) -> dict[str, np.ndarray | str]:
             f"{path}: pose_body must be (T, 63) or (T, 21, 3) with T = {t}, got {body.shape}")
     if trans.shape != (t, 3):
         raise MotionFormatError(f"{path}: trans must be (T, 3) with T = {t}, got {trans.shape}")
-    packed = loaders.finite_rows(np.concatenate([root[:, None], body, trans[:, None]], 1), path,
+    packed = readers.finite_rows(np.concatenate([root[:, None], body, trans[:, None]], 1), path,
                                  "SMPL-X parameters", max_gap)
     return {"root_orient": packed[:, 0], "pose_body": packed[:, 1:22], "trans": packed[:, 22],
             "betas": betas.astype(np.float32), "gender": gender.lower()}
@@ -562,7 +562,7 @@ def read_interx_smplx_person(path, smplx_model, fps: float | None = None,
     params = read_smplx_params(path, max_gap=max_gap)
     g = params["gender"] if gender == "file" else gender
     joints_y = _smplx_joints(params, smplx_model, g, path)
-    joints = loaders.finite_joints(to_z_up(joints_y), path, max_gap)
+    joints = readers.finite_joints(to_z_up(joints_y), path, max_gap)
     quats = _quats(params["root_orient"], params["pose_body"])
     return Motion(joints, fps=fps or INTERX_FPS, rotations=quats,
                   name=name or f"{path.parent.name}/{path.stem}")
@@ -574,7 +574,7 @@ def load_interx_smplx_person(path, smplx_model=None, fps: float | None = None,
     """One Inter-X ``P{1,2}.npz`` as a project Motion (30 fps, on the floor)."""
     m = read_interx_smplx_person(path, smplx_model, fps=fps, gender=gender, max_gap=max_gap,
                                  name=name)
-    return loaders.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
+    return readers.finish_single(m, align_floor=align_floor, max_gap=max_gap, source=str(path))
 
 
 def load_interx_smplx(root, clip: str, smplx_model=None, order=None, texts=None,
@@ -591,7 +591,7 @@ def load_interx_smplx(root, clip: str, smplx_model=None, order=None, texts=None,
     people = [read_interx_smplx_person(root / "motions" / clip / f"{p}.npz", smplx_model, fps=fps,
                                        gender=gender, max_gap=max_gap, name=f"{clip}/{p}")
               for p in PEOPLE]
-    return loaders.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
+    return readers.finish_pair(people[0], people[1], actor_is_first=_p1_acts(order, clip, root),
                                text=_texts(texts, clip, root), name=clip, align_floor=align_floor,
                                max_gap=max_gap,
                                sources=[root / "motions" / clip / f"{p}.npz" for p in PEOPLE])

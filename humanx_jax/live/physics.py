@@ -157,7 +157,7 @@ def stepper_for(physics: bool | None, tracker) -> PhysicsStepper | None:
     """``humanx serve``'s stepper from ``--physics/--no-physics`` and ``--tracker``: a compiled
     PhysicsStepper, or None for the kinematic reactor (with a one-line note when that is
     because no tracker exists)."""
-    from humanx_jax.react import default_tracker_path, use_physics
+    from humanx_jax.checkpoint import default_tracker_path, use_physics
 
     on, path = use_physics(physics, tracker)
     if not on:

@@ -27,10 +27,9 @@ import numpy as np
 
 from humanx_jax.data.bvh import CMU_ASF_MAP
 from humanx_jax.data.ops import Y_UP_TO_Z_UP_MATRIX
-from humanx_jax.skeleton import JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, standing_pose
+from humanx_jax.skeleton import FPS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, standing_pose
 
 PROTOCOL_VERSION = 1
-FPS = 30.0
 # A message longer than this is answered with an error (connection kept); one longer than
 # HARD_MAX_MESSAGE_BYTES is refused by the WebSocket layer (close code 1009).
 MAX_MESSAGE_BYTES = 64 * 1024

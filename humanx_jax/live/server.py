@@ -311,7 +311,7 @@ def make_source(actor: str | None, fps: float | None = None, calibration="off"):
 def cmd_serve(args):
     """``humanx serve``: load the planner, warm it up, serve until Ctrl-C."""
     from humanx_jax.live.loop import LoopConfig
-    from humanx_jax.react import load_online_planner
+    from humanx_jax.planner.checkpoint import load_online_planner
 
     host = args.host
     if host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:

@@ -16,16 +16,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from humanx_jax.planner.model import Planner
-from humanx_jax.skeleton import WARMUP_DISTANCE, heading_yaw, standing_pose, warmup_distance
-
-
-def warmup_pose(actor_frame, scale: float = 1.0, distance: float = WARMUP_DISTANCE) -> np.ndarray:
-    """Default standing reactor pose ``distance`` m in front of ``actor_frame`` (22, 3), facing
-    it. -> (22, 3)."""
-    yaw = float(heading_yaw(jnp.asarray(actor_frame)))
-    fwd = np.array([np.cos(yaw), np.sin(yaw)])
-    xy = np.asarray(actor_frame)[0, :2] + float(distance) * fwd
-    return standing_pose(xy, yaw + np.pi, scale)
+from humanx_jax.skeleton import warmup_distance, warmup_pose  # noqa: F401 (re-exported)
 
 
 class OnlinePlanner:
@@ -56,7 +47,7 @@ class OnlinePlanner:
 
     def warmup_pose(self, actor_frame) -> np.ndarray:
         """Default standing reactor pose facing ``actor_frame`` (22, 3)."""
-        return warmup_pose(actor_frame, self.reactor_scale, self.warmup_distance)
+        return np.asarray(warmup_pose(actor_frame, self.reactor_scale, self.warmup_distance))
 
     def plan(self, prompt: str | None = None) -> dict:
         """Sample the next k frames from the current history.
