@@ -30,9 +30,20 @@ def test_shipped_tracker_is_the_default_and_tracks(shipped):
     cfg = load_config("default", [])
     clips = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed)
     test = [c for c in clips if synth.split_of(c) == "test"][:4]
-    roll = track_clips(tracker, ML.from_interactions(test), max_frames=90)
-    m = tracking_metrics(roll)
+    # the four test clips and a still standing pose, one compiled rollout
+    lib = ML.concatenate([ML.from_interactions(test), ML.from_motions([ML.standing_motion(90)])])
+    roll = track_clips(tracker, lib, max_frames=90)
+    m = tracking_metrics({k: (v[:4] if isinstance(v, (np.ndarray, list)) else v)
+                          for k, v in roll.items()})
     # measured at release on the first 16 test clips x 300 frames: success 1.0, 27.5 mm
     assert m["success_rate"] >= 0.75, m["per_clip"]
     assert m["mpjpe_g"] < 45.0, m["per_clip"]
     assert np.all(np.isfinite(roll["sim"][roll["valid"]]))
+    # the skating fix (issue 24): the shipped tracker runs with its PD targets low-passed
+    # (ctrl_smoothing), which stopped its feet shuffling on a standing reference: 3.85 -> 0.32
+    # mm/frame (benchmarks/NOTES.md, "Physics stage"); bound 1.0 mm/frame, the issue's bar
+    from eval.skating import breakdown
+
+    assert tracker.env_config["ctrl_smoothing"] == 0.5
+    sk = breakdown(roll["sim"][4:], roll["sim_quats"][4:], roll["ref"][4:], roll["valid"][4:])
+    assert sk["contact_pairs"] > 100 and sk["skating"] < 1.0, sk
