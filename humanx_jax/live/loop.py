@@ -36,7 +36,6 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from humanx_jax import skeleton as S
 from humanx_jax.config import DEFAULT_REPLAN_EVERY
 from humanx_jax.live.sources import ActorSample
 from humanx_jax.skeleton import FPS, WARMUP_DISTANCE, standing_pose
@@ -81,6 +80,12 @@ def _rot_z(yaw: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def heading_yaw_np(joints: np.ndarray) -> float:
+    """NumPy twin of skeleton.heading_yaw for one frame (22, 3) (no JAX dispatch in the loop)."""
+    across = (joints[1] - joints[2]) + (joints[16] - joints[17])
+    return float(np.arctan2(-across[0], across[1]))
+
+
 def standing_at(xy, yaw: float) -> np.ndarray:
     """skeleton.standing_pose(xy, yaw) in NumPy. -> (22, 3) float32."""
     root = np.array([xy[0], xy[1], _STAND0[0, 2]])
@@ -88,9 +93,10 @@ def standing_at(xy, yaw: float) -> np.ndarray:
 
 
 def warmup_pose(actor: np.ndarray, distance: float = WARMUP_DISTANCE) -> np.ndarray:
-    """The waiting reactor (``skeleton.warmup_pose``; once per interaction): standing
-    ``distance`` m in front of ``actor`` (22, 3), facing it. -> (22, 3) float32."""
-    return np.asarray(S.warmup_pose(actor, 1.0, distance), np.float32)
+    """The waiting reactor: standing ``distance`` m in front of ``actor`` (22, 3), facing it."""
+    yaw = heading_yaw_np(actor)
+    xy = actor[0, :2] + float(distance) * np.array([np.cos(yaw), np.sin(yaw)])
+    return standing_at(xy, yaw + np.pi)
 
 
 @dataclass
