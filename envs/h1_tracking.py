@@ -557,14 +557,7 @@ class H1TrackingEnv(brax_base.Env):
         stand[:, :2] -= q0[:2]
         self.stand_rel = jnp.asarray(stand, jnp.float32)                # (13, 3)
         self.absent_actor = jnp.asarray(ML.absent_actor(1, 1.0)[0])    # (22, 3)
-        self.clip_weights = None
-        if clip_weights is not None:
-            w = np.asarray(clip_weights, np.float32)
-            if w.shape != (lib.num_clips,) or not np.all(np.isfinite(w)) or np.any(w < 0) \
-                    or not np.any(w > 0):
-                raise ValueError(f"envs/h1_tracking.py: clip_weights must be {lib.num_clips} "
-                                 f"finite weights >= 0, not all 0; got shape {w.shape}")
-            self.clip_weights = jnp.asarray(w)
+        self.clip_weights = ML.clip_weights(clip_weights, lib.num_clips)
 
     @property
     def observation_size(self) -> int:

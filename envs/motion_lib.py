@@ -484,6 +484,19 @@ def sample(lib: MotionLib, rng, min_remaining: int = 1, by_frames: bool = False,
     return clip.astype(jnp.int32), start.astype(jnp.int32)
 
 
+def clip_weights(weights, num_clips: int):
+    """``weights`` as the (C,) float32 jnp array :func:`sample` takes, or None for None; a clear
+    error unless they are ``num_clips`` finite weights >= 0, not all 0."""
+    if weights is None:
+        return None
+    w = np.asarray(weights, np.float32)
+    if w.shape != (num_clips,) or not np.all(np.isfinite(w)) or np.any(w < 0) \
+            or not np.any(w > 0):
+        raise ValueError(f"clip_weights must be {num_clips} finite weights >= 0, not all 0; "
+                         f"got shape {w.shape}")
+    return jnp.asarray(w)
+
+
 def frame_index(lib: MotionLib, clip, t):
     """Row of (clip, t), t clamped to [0, length - 1]. clip, t: () int -> () int32."""
     t = jnp.clip(t, 0, lib.lengths[clip] - 1)

@@ -492,14 +492,7 @@ class TrackingEnv(brax_base.Env):
         self.mj_model = model
         self.mx = mjx.put_model(model)
         self.absent_actor = jnp.asarray(ML.absent_actor(1, config.scale)[0])   # (22, 3)
-        self.clip_weights = None
-        if clip_weights is not None:
-            w = np.asarray(clip_weights, np.float32)
-            if w.shape != (lib.num_clips,) or not np.all(np.isfinite(w)) or np.any(w < 0) \
-                    or not np.any(w > 0):
-                raise ValueError(f"envs/tracking.py: clip_weights must be {lib.num_clips} "
-                                 f"finite weights >= 0, not all 0; got shape {w.shape}")
-            self.clip_weights = jnp.asarray(w)
+        self.clip_weights = ML.clip_weights(clip_weights, lib.num_clips)
 
     # brax interface ---------------------------------------------------------------------
     @property
