@@ -201,12 +201,13 @@ class EnvConfig:
     # physics
     solver_iterations: int = H.SOLVER_ITERATIONS
     ls_iterations: int = H.SOLVER_LS_ITERATIONS
-    # floor contact of the foot boxes (and the other floor pairs): sliding friction, friction
-    # cone ("pyramidal", MuJoCo's default, or "elliptic") and impratio (> 1 makes friction
-    # harder relative to the normal force, less creep of a planted foot; see sim_model)
     # physics steps per 30 Hz control step: 4 = 120 Hz (default), 2 = the paper's 60 Hz (half
     # the cost of every step); the physics timestep is CONTROL_DT / substeps
     substeps: int = H.SUBSTEPS
+    # floor contact of the foot boxes (and the other floor pairs): sliding friction, friction
+    # cone ("pyramidal", MuJoCo's default, or "elliptic") and impratio (> 1 makes friction
+    # harder relative to the normal force; see sim_model). The shipped tracker was trained on
+    # the defaults and tracks nothing on an elliptic cone (benchmarks/NOTES.md)
     foot_friction: float = 1.0
     cone: str = "pyramidal"
     impratio: float = 1.0
