@@ -150,7 +150,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
     from eval import sweep
     from humanx_jax import skeleton as S
     from humanx_jax.data import noise
-    from humanx_jax.react import ASSETS, default_planner_path
+    from humanx_jax.checkpoint import ASSETS, default_planner_path
 
     t_start = time.time()
     path = checkpoint or default_planner_path()

@@ -16,12 +16,9 @@ COMMANDS = ("humanx_jax.react", "humanx_jax.cli")
 # the one-line fix; remove an entry once fixed:
 # - data/synth.py imports data/synth_locomotion.py (lazily) which imports synth: the shared
 #   pieces belong in a module both import;
-# - eval/engagement.py: ``from humanx_jax.react import ASSETS, default_planner_path`` ->
-#   ``from humanx_jax.checkpoint import ...``.
 # - train/tracker.py imports train/h1_tracker.py (issue 28) which imports train.tracker: the
 #   shared pieces belong in a module both import.
 PENDING = {("humanx_jax.data.synth", "humanx_jax.data.synth_locomotion"),
-           ("eval.engagement", "humanx_jax.react"),
            ("train.tracker", "train.h1_tracker")}
 
 
