@@ -15,11 +15,8 @@ COMMANDS = ("humanx_jax.react", "humanx_jax.cli")
 # Edges in other developers' work in progress (issue 25) when this test was written, each with
 # the one-line fix; remove an entry once fixed:
 # - data/synth.py imports data/synth_locomotion.py (lazily) which imports synth: the shared
-#   pieces belong in a module both import;
-# - train/tracker.py imports train/h1_tracker.py (issue 28) which imports train.tracker: the
-#   shared pieces belong in a module both import.
-PENDING = {("humanx_jax.data.synth", "humanx_jax.data.synth_locomotion"),
-           ("train.tracker", "train.h1_tracker")}
+#   pieces belong in a module both import.
+PENDING = {("humanx_jax.data.synth", "humanx_jax.data.synth_locomotion")}
 
 
 def _modules() -> dict[str, Path]:

@@ -42,7 +42,7 @@ def build_libraries(cfg):
     """(train_lib, heldout_lib, info) RobotMotionLibs for the H1 tracker (module docstring)."""
     from envs import h1_tracking as HT
     from humanx_jax.data import synth
-    from train.tracker import load_cmu
+    from humanx_jax.data.loaders import load_bvh_split
 
     tc = cfg.tracker
     want = _want(cfg)
@@ -63,7 +63,7 @@ def build_libraries(cfg):
     clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed)
     syn_train = [c for c in clips if synth.split_of(c) == "train"]
     syn_val = [c for c in clips if synth.split_of(c) == "val"]
-    cmu_train, cmu_held = load_cmu(tc.cmu_dir, tuple(tc.cmu_holdout)) if files else ([], [])
+    cmu_train, cmu_held = load_bvh_split(tc.cmu_dir, tuple(tc.cmu_holdout)) if files else ([], [])
     if not syn_val and not cmu_held:
         raise ValueError("no held-out clips for the H1 tracker's evaluation "
                          "(raise tracker.synthetic_clips)")

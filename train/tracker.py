@@ -51,26 +51,6 @@ class _StopChunk(Exception):
 
 
 # ----------------------------------------------------------------------------- data
-def load_cmu(cmu_dir: str, holdout: tuple[str, ...]):
-    """(train Motions, held-out Motions) from a folder of CMU BVH files; ([], []) when the
-    folder is missing or empty. Held-out names are file stems (e.g. "002_02")."""
-    from humanx_jax.data.loaders import load_any
-
-    root = Path(cmu_dir) if cmu_dir else None
-    if root is None or not root.is_dir():
-        return [], []
-    files = sorted(root.glob("*.bvh"))
-    unknown = sorted(set(holdout) - {f.stem for f in files})
-    if files and unknown:
-        raise ValueError(f"tracker.cmu_holdout names trials not in {root}: {unknown}")
-    train, held = [], []
-    for f in files:
-        m = load_any(f)
-        m = dataclasses.replace(m, name=f.stem)
-        (held if f.stem in holdout else train).append(m)
-    return train, held
-
-
 def build_libraries(cfg: Config, scale: float = 1.0):
     """(train_lib, heldout_lib, info) motion libraries for the tracker (see module docstring;
     ``tracker.robot=h1``: retargeted RobotMotionLibs from ``train.h1_tracker``)."""
@@ -125,7 +105,9 @@ def cmu_libraries(cmu_dir: str, holdout: tuple[str, ...], scale: float, cache_di
     cached = cache_dir / f"tracker_cmu_{_cache_key(files, want)}" if cache_dir else None
     if cached is not None and (cached / "key.json").exists():
         return _load_pair(cached)
-    cmu_train, cmu_held = load_cmu(cmu_dir, holdout)
+    from humanx_jax.data.loaders import load_bvh_split
+
+    cmu_train, cmu_held = load_bvh_split(cmu_dir, holdout)
     libs = tuple(ML.from_motions(ms, scale) if ms else None for ms in (cmu_train, cmu_held))
     if cached is not None and all(lb is not None for lb in libs):
         for lb, part in zip(libs, ("train", "heldout")):

@@ -287,3 +287,22 @@ def load_actor(path, format: str | None = None, fps: float | None = None, role: 
         return m
     return item
 
+
+def load_bvh_split(folder: str | None,
+                   holdout: tuple[str, ...]) -> tuple[list[Motion], list[Motion]]:
+    """(train Motions, held-out Motions) from a folder of BVH captures (the CMU trials of
+    ``tracker.cmu_dir``), each named by its file stem; ([], []) when the
+    folder is missing or empty. Held-out names are file stems (e.g. "002_02")."""
+    root = Path(folder) if folder else None
+    if root is None or not root.is_dir():
+        return [], []
+    files = sorted(root.glob("*.bvh"))
+    unknown = sorted(set(holdout) - {f.stem for f in files})
+    if files and unknown:
+        raise ValueError(f"the held-out list names trials not in {root}: {unknown}")
+    train, held = [], []
+    for f in files:
+        m = load_any(f)
+        m = dataclasses.replace(m, name=f.stem)
+        (held if f.stem in holdout else train).append(m)
+    return train, held
