@@ -13,10 +13,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("humanx_jax", "envs", "train", "eval")
 COMMANDS = ("humanx_jax.react", "humanx_jax.cli")
 # Edges in other developers' work in progress (issue 25) when this test was written, each with
-# the one-line fix; remove an entry once fixed:
-# - data/synth.py imports data/synth_locomotion.py (lazily) which imports synth: the shared
-#   pieces belong in a module both import.
-PENDING = {("humanx_jax.data.synth", "humanx_jax.data.synth_locomotion")}
+# the one-line fix; remove an entry once fixed (none left).
+PENDING: set[tuple[str, str]] = set()
 
 
 def _modules() -> dict[str, Path]:

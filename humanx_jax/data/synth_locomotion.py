@@ -4,8 +4,9 @@ The first built-in set (:mod:`humanx_jax.data.synth`, ``version=1``) barely move
 gestures: people stand still with a few millimetres of postural sway, so its median joint speed
 is about 0.02 m/s against 0.37 m/s in the CMU captures. ``version=2`` of the set (``synth.
 generate_dataset(n, seed, version=2)``, config ``data.synthetic_version: 2``) adds two things,
-both built here on synth's footstep planner and body solver (so bones stay rigid, planted feet
-never slide and every clip passes synth's per-kind physical checks):
+both built here on synth's footstep planner and body solver (:mod:`~humanx_jax.data.synth_body`;
+so bones stay rigid, planted feet never slide and every clip passes synth's per-kind physical
+checks):
 
 * :class:`LivelyScene`, the scene every version-2 clip is made in: weight shifts, spine and
   arm motion while standing, small shuffle steps in long pauses, and (in most kinds) one or
@@ -27,9 +28,13 @@ import math
 
 import numpy as np
 
-from humanx_jax.data import synth as S
+from humanx_jax.data import synth_kinds
+from humanx_jax.data.synth_body import (MIN_FRAMES, _Body, _Gait, _Scene, _Step, _hand_pair,
+                                        _look_at_each_other, _meet_point, _sample_gait)
+from humanx_jax.data.synth_poses import (_HEAD, _NECK, _SIGN, _SPINE3, _UP, _horizontal, _ramp,
+                                         _rot2, _unit, _window, _wrap)
+from humanx_jax.skeleton import FPS, PARENTS
 
-FPS = S.FPS
 MAX_FRAMES = 360                   # 12 s: version-2 clips may walk on after the interaction
 KINDS: tuple[str, ...] = ("walk_up_greet", "follow_path", "circle", "pass_by", "step_back_fast")
 FACE_TO_FACE = frozenset({"walk_up_greet", "circle", "step_back_fast"})
@@ -41,20 +46,17 @@ _SAME_WAY = frozenset({"walk_together", "follow"})
 # of the clips are locomotion-rich (see kind_cycle).
 LOCOMOTION_REPEAT = 6
 
-_window, _ramp, _unit = S._window, S._ramp, S._unit
-_UP, _SIGN = S._UP, S._SIGN
-
 
 def kind_cycle() -> tuple[str, ...]:
     """The kinds of version 2's clips in order: clip i has kind ``kind_cycle()[i % len]``."""
-    return tuple(S.KINDS) + KINDS * LOCOMOTION_REPEAT
+    return tuple(synth_kinds.KINDS) + KINDS * LOCOMOTION_REPEAT
 
 
 # ------------------------------------------------------------------------------------------
 # The lively scene: idle life, shuffles and exit walks
 # ------------------------------------------------------------------------------------------
 
-class LivelyScene(S._Scene):
+class LivelyScene(_Scene):
     """synth's scene with people who keep moving (see the module docstring). ``life`` is a
     random stream of its own (spawned, so the kind's stream ``rng`` is left as it was)."""
 
@@ -64,12 +66,12 @@ class LivelyScene(S._Scene):
 
     def bodies(self, fa, fr, t_end):
         t_end = _exit_walks(self, fa, fr, t_end)
-        T = int(np.clip(round(t_end * FPS), S.MIN_FRAMES, MAX_FRAMES))
+        T = int(np.clip(round(t_end * FPS), MIN_FRAMES, MAX_FRAMES))
         for feet, gait, t_on in ((fa, self.gait_a, 0.6), (fr, self.gait_r, 1.6)):
             _shuffles(self.life, feet, gait, t_on, T / FPS - 0.6)
         self.T = T
         self.t = np.arange(T) / FPS
-        A, B = S._Body(self.sa, fa, T, self.rng), S._Body(self.sr, fr, T, self.rng)
+        A, B = _Body(self.sa, fa, T, self.rng), _Body(self.sr, fr, T, self.rng)
         # The reactor's idle life starts later than the actor's: the actor still moves first.
         _add_life(A, self.life, 0.0)
         _add_life(B, self.life, 1.0)
@@ -97,11 +99,11 @@ def _exit_walks(sc: LivelyScene, fa, fr, t_end: float) -> float:
     away = _unit(cr - ca)
     t_r = t0
     if life.random() < 0.7:   # the actor leaves first, the reactor after its delay
-        d = S._rot2(life.uniform(-0.9, 0.9), -away) * life.uniform(1.5, 3.0)
+        d = _rot2(life.uniform(-0.9, 0.9), -away) * life.uniform(1.5, 3.0)
         ends.append(fa.walk_to(t0, ca + d, math.atan2(d[1], d[0]), sc.gait_a, face="travel"))
         t_r = t0 + sc.delay
     if life.random() < 0.95:
-        d = S._rot2(life.uniform(-0.9, 0.9), away) * life.uniform(2.0, 3.5)
+        d = _rot2(life.uniform(-0.9, 0.9), away) * life.uniform(2.0, 3.5)
         ends.append(fr.walk_to(t_r, cr + d, math.atan2(d[1], d[0]), sc.gait_r, face="travel"))
     return max(ends) + life.uniform(0.3, 0.8)
 
@@ -124,11 +126,11 @@ def _shuffles(life, feet, gait, t_on: float, t_stop: float):
         t1 = g0 + life.uniform(0.05, max(0.06, g1 - g0 - 1.0))
         t2 = t1 + swing + life.uniform(0.2, 0.3)
         local = np.array([life.uniform(-0.12, 0.03), _SIGN[side] * life.uniform(0.03, 0.1)])
-        d = S._rot2(yaw, local * feet.s)
+        d = _rot2(yaw, local * feet.s)
         h = life.uniform(0.025, 0.04) * feet.s
         for ta, xy0, xy1 in ((t1, np.zeros(2), d), (t2, d, np.zeros(2))):
             # render() only uses each step's displacement: the pair nets to zero.
-            feet.steps.append(S._Step(side, ta, ta + swing, 0.08, xy0, xy1, 0.0, 0.0, h, 0.12))
+            feet.steps.append(_Step(side, ta, ta + swing, 0.08, xy0, xy1, 0.0, 0.0, h, 0.12))
 
 
 def _add_life(body, life, t_on: float):
@@ -154,7 +156,7 @@ def _add_life(body, life, t_on: float):
 # Kinds (scene frame: the actor faces +X near the origin; right-handed version)
 # ------------------------------------------------------------------------------------------
 
-def _kind_walk_up_greet(sc: S._Scene):
+def _kind_walk_up_greet(sc: _Scene):
     D = sc.u(0.62, 0.72) * sc.sm
     a, phi = sc.u(3.5, 6.0), sc.u(-0.7, 0.7)
     step_in = sc.u(1.5, 3.0)
@@ -179,8 +181,8 @@ def _kind_walk_up_greet(sc: S._Scene):
     B.solve_torso()
     sa, sb = A.shoulder(1), B.shoulder(1)
     z = 0.5 * (sa[:, 2] + sb[:, 2]) - sc.u(0.12, 0.22) * sc.sm
-    P = S._meet_point(sa, sb, A.arm_length(1), B.arm_length(1), z)
-    pa, pb = S._hand_pair(P, A.joints[:, 0], B.joints[:, 0], 0.05)
+    P = _meet_point(sa, sb, A.arm_length(1), B.arm_length(1), z)
+    pa, pb = _hand_pair(P, A.joints[:, 0], B.joints[:, 0], 0.05)
     ready_a = A.local_point(sa, np.array([0.2, -0.04, -0.18]) * A.s)
     ready_b = B.local_point(sb, np.array([0.2, -0.04, -0.18]) * B.s)
     hit = _window(t, th, th + dh, t_rel, t_rel + 0.2)[:, None]
@@ -188,7 +190,7 @@ def _kind_walk_up_greet(sc: S._Scene):
     wb = _window(t, rb, rb + dr, t_rel + 0.1, t_rel + sc.u(0.5, 0.8))
     A.set_arm(1, ready_a * (1 - hit) + pa * hit, wa, pole_local=(-0.3, 0.8, -0.8))
     B.set_arm(1, ready_b * (1 - hit) + pb * hit, wb, pole_local=(-0.3, 0.8, -0.8))
-    S._look_at_each_other(A, B)
+    _look_at_each_other(A, B)
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -204,7 +206,7 @@ def _kind_walk_up_greet(sc: S._Scene):
                          "mode": "walk_up", "hand_pairs": [(1, 1)]}
 
 
-def _kind_follow_path(sc: S._Scene):
+def _kind_follow_path(sc: _Scene):
     rng = sc.rng
     gap = sc.u(1.0, 1.5)
     yaw = sc.u(-0.2, 0.2)
@@ -219,7 +221,7 @@ def _kind_follow_path(sc: S._Scene):
         p = p + sc.u(1.8, 2.6) * np.array([math.cos(h), math.sin(h)])
         legs.append((p.copy(), h))
     ga = sc.gait_a
-    gr = S._Gait(ga.step_len * sc.sr / sc.sa, ga.swing, ga.ds, sc.gait_r.height, sc.gait_r.heel)
+    gr = _Gait(ga.step_len * sc.sr / sc.sa, ga.swing, ga.ds, sc.gait_r.height, sc.gait_r.heel)
     t1 = sc.u(0.2, 0.6)
     ta = t1
     for i, (p, h) in enumerate(legs):
@@ -235,10 +237,10 @@ def _kind_follow_path(sc: S._Scene):
     t = sc.t
     A.solve_torso()
     B.solve_torso()
-    dist = np.linalg.norm(A.joints[:, S._HEAD] - B.joints[:, S._NECK], axis=-1)[:, None]
-    ahead = A.joints[:, S._NECK] + A.fwd * dist + 0.03 * _UP
+    dist = np.linalg.norm(A.joints[:, _HEAD] - B.joints[:, _NECK], axis=-1)[:, None]
+    ahead = A.joints[:, _NECK] + A.fwd * dist + 0.03 * _UP
     A.look_target = ahead
-    B.look_target = A.joints[:, S._HEAD].copy()
+    B.look_target = A.joints[:, _HEAD].copy()
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -262,7 +264,7 @@ def _arc_walk(feet, gait, t, center, radius, a0, angles, delay=0.0):
     return t - gait.ds
 
 
-def _kind_circle(sc: S._Scene):
+def _kind_circle(sc: _Scene):
     rng = sc.rng
     R = sc.u(0.6, 0.95) * sc.sm
     c = np.array([R, 0.0])
@@ -271,8 +273,8 @@ def _kind_circle(sc: S._Scene):
     total = float(rng.choice([-1.0, 1.0])) * sc.u(1.4, 3.0)
     n = max(2, math.ceil(abs(total) / 0.5))
     angles = [total * (i + 1) / n for i in range(n)]
-    ga = S._sample_gait(rng, sc.sa, fast=True)
-    gr = S._sample_gait(rng, sc.sr, fast=True)
+    ga = _sample_gait(rng, sc.sa, fast=True)
+    gr = _sample_gait(rng, sc.sr, fast=True)
     ga.step_len = gr.step_len = 0.75 * R * abs(total) / n / 0.7 + 1e-3
     t1 = sc.u(0.3, 0.7)
     ta = _arc_walk(fa, ga, t1, c, R, np.pi, angles)
@@ -293,7 +295,7 @@ def _kind_circle(sc: S._Scene):
                 loc = np.array([0.24, -_SIGN[k] * 0.1, -0.02]) * body.s
                 body.set_arm(k, body.local_point(body.shoulder(k), loc), w,
                              pole_local=(-0.2, 0.6, -1.0))
-    S._look_at_each_other(A, B)
+    _look_at_each_other(A, B)
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -309,7 +311,7 @@ def _kind_circle(sc: S._Scene):
                          "hand_pairs": []}
 
 
-def _kind_pass_by(sc: S._Scene):
+def _kind_pass_by(sc: _Scene):
     rng = sc.rng
     side = float(rng.choice([-1.0, 1.0]))
     off = side * sc.u(0.45, 0.7)
@@ -328,7 +330,7 @@ def _kind_pass_by(sc: S._Scene):
     t = sc.t
     A.solve_torso()
     B.solve_torso()
-    S._look_at_each_other(A, B)
+    _look_at_each_other(A, B)
     d = np.linalg.norm(A.joints[:, 0, :2] - B.joints[:, 0, :2], axis=-1)
     near = (d < 2.0) & (t > tr0)
     nod = rng.random() < 0.5
@@ -336,9 +338,9 @@ def _kind_pass_by(sc: S._Scene):
         tn = t[near][0]
         B.head_pitch += 0.25 * _window(t, tn, tn + 0.3, tn + 0.5, tn + 0.9)
     for body, partner in ((A, B), (B, A)):
-        ahead = body.joints[:, S._NECK] + body.fwd * 3.0
+        ahead = body.joints[:, _NECK] + body.fwd * 3.0
         g = near[:, None] * (0.7 if body is B else 0.3)
-        body.look_target = ahead * (1 - g) + partner.joints[:, S._HEAD] * g
+        body.look_target = ahead * (1 - g) + partner.joints[:, _HEAD] * g
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -355,20 +357,20 @@ def _kind_pass_by(sc: S._Scene):
     return A, B, texts, {"contact": near, "mode": "nod" if nod else "pass", "hand_pairs": []}
 
 
-def _kind_step_back_fast(sc: S._Scene):
+def _kind_step_back_fast(sc: _Scene):
     rng = sc.rng
     D0 = sc.u(2.5, 4.5)
     Dp = sc.u(0.48, 0.56) * sc.sm
     fa = sc.feet("a", (0.0, 0.0), sc.u(-0.1, 0.1))
     fr = sc.feet("r", (D0, 0.0), np.pi + sc.u(-0.1, 0.1))
     t1 = sc.u(0.2, 0.5)
-    ga = S._sample_gait(rng, sc.sa)
+    ga = _sample_gait(rng, sc.sa)
     ta = fa.walk_to(t1, (D0 - Dp, 0.0), 0.0, ga)
     tc = ta + sc.u(0.03, 0.1)
     follow = sc.u(0.15, 0.25)
     t_react = max(tc + sc.u(0.04, 0.1), t1 + sc.delay)
     n_steps = int(rng.integers(3, 6))
-    fast = S._sample_gait(rng, sc.sr, fast=True)
+    fast = _sample_gait(rng, sc.sr, fast=True)
     fast.swing, fast.ds = sc.u(0.22, 0.28), sc.u(0.03, 0.05)
     dist = sc.u(0.32, 0.45) * sc.sr * n_steps
     fast.step_len = dist / n_steps + 1e-3
@@ -384,18 +386,18 @@ def _kind_step_back_fast(sc: S._Scene):
     A.solve_torso()
     B.solve_torso()
     bf, bl = B.chest_frame()
-    chest = B.joints[:, S._SPINE3] + bf * (0.09 * B.s) - _UP * (0.03 * B.s)
+    chest = B.joints[:, _SPINE3] + bf * (0.09 * B.s) - _UP * (0.03 * B.s)
     w_push = _window(t, ta - 0.4, tc, tc + follow, tc + follow + sc.u(0.3, 0.5))
     for k in (0, 1):
         sh = A.shoulder(k)
-        lat = np.sign(np.sum((sh - B.joints[:, S._SPINE3]) * bl, -1, keepdims=True))
+        lat = np.sign(np.sum((sh - B.joints[:, _SPINE3]) * bl, -1, keepdims=True))
         A.set_arm(k, chest + bl * lat * (0.1 * B.s), w_push, pole_local=(-0.2, 0.8, -1.0))
     flail = _window(t, t_react, t_react + 0.2, t_stop, t_stop + 0.5)
     for k in (0, 1):
         loc = np.array([sc.u(0.05, 0.3), _SIGN[k] * sc.u(0.3, 0.42), sc.u(-0.2, 0.05)]) * B.s
         B.set_arm(k, B.local_point(B.shoulder(k), loc), flail * sc.u(0.7, 1.0),
                   pole_local=(-0.5, 0.5, -0.5))
-    S._look_at_each_other(A, B)
+    _look_at_each_other(A, B)
     A.solve_upper()
     B.solve_upper()
     texts = [
@@ -430,7 +432,7 @@ def _max_turn_deg(rot: np.ndarray) -> np.ndarray:
     """Largest frame-to-frame turn (degrees) of each joint's local rotation.
     rot: (T, 22, 3, 3) global rotations -> (22,)."""
     loc = rot.copy()
-    loc[:, 1:] = np.swapaxes(rot[:, list(S.PARENTS[1:])], -1, -2) @ rot[:, 1:]
+    loc[:, 1:] = np.swapaxes(rot[:, list(PARENTS[1:])], -1, -2) @ rot[:, 1:]
     tr = np.einsum("tjab,tjab->tj", loc[1:], loc[:-1])
     return np.degrees(np.arccos(np.clip((tr - 1.0) / 2.0, -1.0, 1.0))).max(axis=0)
 
@@ -454,8 +456,8 @@ def check(kind: str, people, info: dict) -> str | None:
         if walked < 1.8:
             return f"the actor walks only {walked:.2f} m"
     if kind == "step_back_fast":
-        g = np.minimum(np.linalg.norm(ja[:, 20] - jb[:, S._SPINE3], axis=-1),
-                       np.linalg.norm(ja[:, 21] - jb[:, S._SPINE3], axis=-1))
+        g = np.minimum(np.linalg.norm(ja[:, 20] - jb[:, _SPINE3], axis=-1),
+                       np.linalg.norm(ja[:, 21] - jb[:, _SPINE3], axis=-1))
         if g.min() > 0.18:
             return f"push does not reach the chest ({g.min():.3f})"
         v = np.linalg.norm(np.diff(jb[:, 0, :2], axis=0), axis=-1).max() * FPS
@@ -463,14 +465,14 @@ def check(kind: str, people, info: dict) -> str | None:
             return f"reactor steps back at only {v:.2f} m/s"
     if kind == "follow_path":
         c = info["contact"]
-        fwd = _unit(S._horizontal(np.cross(ja[:, 1] - ja[:, 2], _UP)))
+        fwd = _unit(_horizontal(np.cross(ja[:, 1] - ja[:, 2], _UP)))
         ahead = np.sum((ja[:, 0] - jb[:, 0]) * fwd, -1)
         if np.median(ahead[c]) <= 0.3:
             return "the reactor is not behind the actor"
     if kind == "circle":
         axis = ja[:, 0, :2] - jb[:, 0, :2]
-        turn = abs(S._wrap(math.atan2(axis[-1, 1], axis[-1, 0])
-                           - math.atan2(axis[0, 1], axis[0, 0])))
+        turn = abs(_wrap(math.atan2(axis[-1, 1], axis[-1, 0])
+                         - math.atan2(axis[0, 1], axis[0, 0])))
         if turn < 0.9:
             return f"the pair turns only {math.degrees(turn):.0f} degrees"
     return None
