@@ -240,6 +240,12 @@ def _add_react(sub):
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
+    p.add_argument("--robot", choices=("human", "h1"), default="human",
+                   help="the reactor's body: human (default) or h1 (the Unitree H1: the planned "
+                        "reaction retargeted onto it; kinematic unless --robot-tracker)")
+    p.add_argument("--robot-tracker", dest="robot_tracker", default=None,
+                   help="--robot h1: an H1 tracking policy checkpoint (humanx train tracker "
+                        "--set tracker.robot=h1) to simulate the robot on MJX; none ships yet")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
 

@@ -10,6 +10,12 @@ error against the plan, physics events), for the simulated reactor and, for comp
 kinematic plan. **Kinematic** (``--no-physics``, or no tracker): the planner's output is the
 reactor (Algorithm 1, a new window every k frames), video drawn with matplotlib.
 
+**Robot** (``--robot h1``): the planner's human reaction is retargeted onto the Unitree H1
+(:mod:`humanx_jax.robot`) and, with ``--robot-tracker PATH`` (an H1 tracking policy), simulated
+on MJX; without one the robot is the retargeted kinematic qpos ("kinematic robot, no H1 tracker
+shipped"). The npz holds the robot's qpos and keypoints (``robot.NPZ_KEYS``), the video the H1's
+meshes next to the actor (:func:`humanx_jax.render.robot_video`).
+
 Before either, the capture's floor and up direction are estimated over the whole capture and
 the actor moved so that its floor is at z = 0 and its up is +Z (``--calibration``, default
 ``auto``; ``off`` keeps it as loaded; :func:`calibrate_actor`); the line printed says what was
@@ -151,6 +157,11 @@ def calibrate_actor(joints, setting="auto") -> tuple[np.ndarray, dict | None, st
 def cmd_react(args):
     from humanx_jax.data.loaders import load_actor
 
+    robot = getattr(args, "robot", None) or "human"
+    if robot != "human":
+        return _react_robot_cmd(args, robot)
+    if getattr(args, "robot_tracker", None):
+        raise ValueError("--robot-tracker is the H1's tracking policy: use it with --robot h1")
     physics, tracker = use_physics(getattr(args, "physics", None), getattr(args, "tracker", None))
     actor = load_actor(args.actor, fps=args.fps)
     joints, cal, note = calibrate_actor(actor.joints, getattr(args, "calibration", None) or "auto")
@@ -189,6 +200,56 @@ def _react_kinematic_cmd(args, name, joints, calibration=None):
                    joints[:, 0, :2] - out["reactor"][:, 0, :2], axis=-1))),
                "calibration": calibration}
     print(json.dumps(summary))
+    return 0
+
+
+def _react_robot_cmd(args, robot: str):
+    """``humanx react --robot h1``: plan the human reaction, put it on the robot
+    (:mod:`humanx_jax.robot`: retargeted; simulated when ``--robot-tracker`` is given), write the
+    npz (keys: ``robot.NPZ_KEYS``) and the video (the H1's meshes next to the actor)."""
+    from humanx_jax import robot as RB
+    from humanx_jax.data.loaders import load_actor
+
+    RB.check_robot(robot)
+    if getattr(args, "tracker", None):
+        raise ValueError("--tracker is the human reactor's tracker; for the H1 pass "
+                         "--robot-tracker PATH (an H1 tracking policy)")
+    path = getattr(args, "robot_tracker", None)
+    if getattr(args, "physics", None) and not path:
+        raise ValueError("--physics with --robot h1 needs --robot-tracker PATH: no H1 tracking "
+                         "policy ships yet (train one with `humanx train tracker --set "
+                         "tracker.robot=h1`)")
+    RB.check_model()
+    trk = RB.load_robot_tracker(path) if path and getattr(args, "physics", None) is not False \
+        else None
+    actor = load_actor(args.actor, fps=args.fps)
+    RB.check_capture(actor.joints, str(args.actor))
+    joints, cal, note = calibrate_actor(actor.joints, getattr(args, "calibration", None) or "auto")
+    print(note)
+    joints = joints if args.frames is None else joints[: args.frames]
+    RB.check_capture(joints, str(args.actor))
+    online, _ = load_online_planner(args.checkpoint, args.seed)
+    t0 = time.time()
+    plan = online.react(joints, args.text or None, progress=True)
+    print(f"planned the human reaction: {len(plan['plan_starts'])} planner windows in "
+          f"{time.time() - t0:.1f} s")
+    if trk is None:
+        print(f"robot: {RB.KINEMATIC_NOTE} -- the H1's reaction is the retargeted kinematic "
+              "qpos (pass --robot-tracker PATH to simulate it with an H1 policy)", flush=True)
+    else:
+        print(f"robot: simulating the H1 on MJX with the tracker {path} (compiling once, "
+              "~1 min on a CPU) ...", flush=True)
+    out = RB.react_robot(plan["reactor"], joints, trk, predicted_actor=plan["predicted_actor"],
+                         seed=args.seed)
+    RB.save_robot_npz(args.out, out, plan["reactor"], joints, args.text)
+    print(f"wrote {args.out}: {len(joints)} frames, robot {robot} ({out['note']}), "
+          f"{out['seconds']:.1f} s")
+    if args.video:
+        from humanx_jax.render import robot_video
+
+        robot_video(args.video, out["qpos"], out["actor"])
+        print(f"wrote {args.video} (MuJoCo; actor blue, the H1's meshes grey)")
+    print(json.dumps(dict(RB.summary(out), robot=robot, calibration=cal)))
     return 0
 
 

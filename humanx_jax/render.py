@@ -6,6 +6,11 @@ The scene is ``envs.humanoid.build_model(scale, with_actor=True)``: the reactor 
 from ``data.ik.rotations_from_positions`` of the actor's joints). Reactor red, actor blue (as
 :mod:`humanx_jax.viz`).
 
+The Unitree H1 reactor (``humanx react --robot h1``) has its own scene,
+:func:`robot_scene_model`: ``envs.h1.build_spec(with_actor=True)`` with Unitree's visual meshes
+(their own colours, dark grey) and the same floor, sky and light; :func:`robot_video` renders
+it. Both scenes go through the same :class:`SceneRenderer` / :func:`render_interaction`.
+
 Offscreen OpenGL: ``MUJOCO_GL=egl`` (set here by default; Mesa's EGL works on the CPU machines,
 ``osmesa`` and ``glfw`` do not). MuJoCo picks its GL backend when it is first imported; if it was
 imported before with another backend, :func:`make_renderer` builds the renderer with an EGL
@@ -29,12 +34,11 @@ from humanx_jax import skeleton as S  # noqa: E402
 
 REACTOR_RGBA = (0.84, 0.15, 0.16, 1.0)   # viz.REACTOR_COLOUR
 ACTOR_RGBA = (0.12, 0.47, 0.71, 0.85)    # viz.ACTOR_COLOUR
+ROBOT_RGBA = (0.22, 0.22, 0.25, 1.0)     # the H1's meshes: Unitree's black, lifted to be seen
 
 
-def scene_model(scale: float = 1.0) -> mujoco.MjModel:
-    """The humanoid with the actor's mocap capsules, a checkered floor (40 m square) and a sky,
-    reactor red and actor blue. Rendering only: the physics uses ``humanoid.build_model``."""
-    spec = H.build_spec(scale, with_actor=True)
+def _add_floor_and_sky(spec: mujoco.MjSpec) -> None:
+    """A checkered 40 m square floor (the spec's ``H.FLOOR_GEOM`` plane) and a gradient sky."""
     spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D,
                      builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, rgb1=[0.78, 0.78, 0.78],
                      rgb2=[0.62, 0.62, 0.62], width=256, height=256)
@@ -48,12 +52,43 @@ def scene_model(scale: float = 1.0) -> mujoco.MjModel:
             g.material = "grid"
             g.size = [20.0, 20.0, 0.05]
             g.rgba = [1.0, 1.0, 1.0, 1.0]
+
+
+def _compile_lit(spec: mujoco.MjSpec) -> mujoco.MjModel:
+    """Compile a scene spec with the headlight both scenes use."""
     model = spec.compile()
     model.vis.headlight.ambient[:] = (0.35, 0.35, 0.35)
     model.vis.headlight.diffuse[:] = (0.55, 0.55, 0.55)
+    return model
+
+
+def scene_model(scale: float = 1.0) -> mujoco.MjModel:
+    """The humanoid with the actor's mocap capsules, a checkered floor (40 m square) and a sky,
+    reactor red and actor blue. Rendering only: the physics uses ``humanoid.build_model``."""
+    spec = H.build_spec(scale, with_actor=True)
+    _add_floor_and_sky(spec)
+    model = _compile_lit(spec)
     for g in range(model.ngeom):
         if model.geom_group[g] == H.HUMANOID_GEOM_GROUP:
             model.geom_rgba[g] = REACTOR_RGBA
+        elif model.geom_group[g] == H.ACTOR_GEOM_GROUP:
+            model.geom_rgba[g] = ACTOR_RGBA
+    return model
+
+
+def robot_scene_model(actor_scale: float = 1.0) -> mujoco.MjModel:
+    """The Unitree H1 with its visual meshes (``envs.h1.build_spec(with_actor=True)``), the
+    actor's mocap capsules sized for ``actor_scale`` (blue), floor and sky as :func:`scene_model`.
+    Raises FileNotFoundError naming the folder when the H1 model is missing (``envs.h1``)."""
+    from envs import h1
+
+    spec = h1.build_spec(with_actor=True, actor_scale=actor_scale, meshes=True)
+    _add_floor_and_sky(spec)
+    model = _compile_lit(spec)
+    for g in range(model.ngeom):
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+            model.geom_rgba[g] = ROBOT_RGBA
+            model.geom_matid[g] = -1
         elif model.geom_group[g] == H.ACTOR_GEOM_GROUP:
             model.geom_rgba[g] = ACTOR_RGBA
     return model
@@ -93,10 +128,13 @@ def actor_global_quats(actor) -> np.ndarray:
 
 
 class SceneRenderer:
-    """Renders frames of (reactor qpos, actor joints). scale: the humanoid's body scale."""
+    """Renders frames of (reactor qpos, actor joints). scale: the humanoid's body scale;
+    model: another scene with the actor's mocap bodies (e.g. :func:`robot_scene_model`;
+    ``scale`` is then unused)."""
 
-    def __init__(self, scale: float = 1.0, height: int = 480, width: int = 640):
-        model = scene_model(scale)
+    def __init__(self, scale: float = 1.0, height: int = 480, width: int = 640,
+                 model: mujoco.MjModel | None = None):
+        model = scene_model(scale) if model is None else model
         model.vis.global_.offwidth = max(int(model.vis.global_.offwidth), width)
         model.vis.global_.offheight = max(int(model.vis.global_.offheight), height)
         self.model = model
@@ -137,8 +175,9 @@ class SceneRenderer:
 
 
 def render_interaction(qpos, actor, scale: float = 1.0, size=(480, 640), every: int = 1,
-                       follow: float = 0.1) -> np.ndarray:
-    """Frames of a simulated interaction. qpos: (T, nq) humanoid states; actor: (T, 22, 3).
+                       follow: float = 0.1, model: mujoco.MjModel | None = None) -> np.ndarray:
+    """Frames of a simulated interaction. qpos: (T, nq) reactor states (the humanoid's, or the
+    robot's with ``model`` = :func:`robot_scene_model`); actor: (T, 22, 3).
     The camera looks across the two people (azimuth fixed from the median positions) and its
     target follows their midpoint with an exponential filter (``follow`` per frame).
     -> (F, H, W, 3) uint8, F = ceil(T / every)."""
@@ -148,7 +187,7 @@ def render_interaction(qpos, actor, scale: float = 1.0, size=(480, 640), every: 
         raise ValueError(f"render_interaction: qpos (T, nq) and actor (T, 22, 3) expected, got "
                          f"{qpos.shape} and {actor.shape}")
     quats = actor_global_quats(actor)
-    sr = SceneRenderer(scale, size[0], size[1])
+    sr = SceneRenderer(scale, size[0], size[1], model)
     try:
         d = np.median(actor[:, 0, :2] - qpos[:, :2], axis=0)
         az = float(np.degrees(np.arctan2(d[1], d[0]))) - 90.0 if np.linalg.norm(d) > 1e-3 else 135.0
@@ -167,9 +206,31 @@ def render_interaction(qpos, actor, scale: float = 1.0, size=(480, 640), every: 
 
 
 def interaction_video(path, qpos, actor, scale: float = 1.0, fps: float = 30.0,
-                      every: int = 1, size=(480, 640)) -> Path:
+                      every: int = 1, size=(480, 640), model: mujoco.MjModel | None = None
+                      ) -> Path:
     """mp4 of a simulated interaction (see :func:`render_interaction`)."""
     from humanx_jax.viz import write_video
 
-    frames = render_interaction(qpos, actor, scale, size, every)
+    frames = render_interaction(qpos, actor, scale, size, every, model=model)
     return write_video(path, frames, fps / every)
+
+
+def actor_scale_of(actor) -> float:
+    """Body scale of an actor given by joints (T, 22, 3) against the rest skeleton (for the
+    size of its capsules)."""
+    return float(S.standing_height(actor) / S.standing_height(S.REST_POSITIONS[None]))
+
+
+def robot_frames(qpos, actor, size=(480, 640), every: int = 1) -> np.ndarray:
+    """Frames of the H1 (qpos (T, 26)) next to the actor (T, 22, 3) in :func:`robot_scene_model`
+    (actor capsules sized from the actor's joints). -> (F, H, W, 3) uint8."""
+    model = robot_scene_model(actor_scale_of(actor))
+    return render_interaction(qpos, actor, size=size, every=every, model=model)
+
+
+def robot_video(path, qpos, actor, fps: float = 30.0, every: int = 1,
+                size=(480, 640)) -> Path:
+    """mp4 of the H1 reacting (see :func:`robot_frames`)."""
+    from humanx_jax.viz import write_video
+
+    return write_video(path, robot_frames(qpos, actor, size, every), fps / every)

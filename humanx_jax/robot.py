@@ -1,0 +1,297 @@
+"""The Unitree H1 as the reactor (``humanx react --robot h1``): a planned human reaction in, the
+robot's reaction out.
+
+Pipeline (pure functions on host arrays; the JAX work inside is jit-compiled):
+
+1. :func:`retarget_reaction`: the planned human reactor ``(T, 22, 3)`` retargeted onto the H1 by
+   ``envs.retarget`` (batched Gauss-Newton IK, warm-started from the previous frame and smoothed
+   in time, inside the joint limits; ``envs.h1_tracking.retarget_clips``), and the actor moved
+   with the scene (``envs.h1_tracking.scene_factor`` / ``scale_actor``: scaled about the
+   reactor's first pelvis ground point by the factor of the reactor's pelvis path), so that the
+   actor stays at the right distance from the scaled robot.
+2. :func:`simulate` (only with an H1 tracking policy: a ``train/h1_tracker.py`` checkpoint, i.e.
+   ``humanx train tracker --set tracker.robot=h1``): the H1 on MJX
+   (``envs.h1_tracking.H1TrackingEnv`` in evaluation settings) driven by the policy to follow the
+   retargeted reference, the actor in its observation. A robot that falls (mean keypoint
+   distance to the reference above the env's ``eval_threshold``) is put back on the reference at
+   that frame and the frame is counted as a physics event, as the human reactor's path does.
+3. Without a policy the robot's reaction *is* the retargeted kinematic qpos: **kinematic robot,
+   no H1 tracker shipped** (no trained H1 policy ships yet; GPU training is pending).
+
+:func:`react_robot` runs 1 (+2) and returns the output dict; :func:`save_robot_npz` writes it
+(keys in ``NPZ_KEYS``). Errors: :func:`check_model` (no H1 model folder: FileNotFoundError naming
+the folder and ``$HUMANX_H1_DIR``), :func:`check_capture` (NaN frames, too short, not a person:
+MotionFormatError), :func:`check_robot` (an unknown robot name: ValueError).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROBOTS = ("h1",)
+KINEMATIC_NOTE = "kinematic robot, no H1 tracker shipped"
+MIN_FRAMES = 2            # envs.motion_lib.MIN_CLIP_FRAMES: a frame to start on, one to track
+
+# What save_robot_npz writes (T frames, K = 13 robot keypoints: envs.retarget.KEYPOINT_NAMES).
+NPZ_KEYS = {
+    "robot": "str: 'h1'",
+    "mode": "str: 'physics' (simulated with an H1 tracker) or 'kinematic' (retargeted qpos)",
+    "note": "str: what the robot reaction is (e.g. 'kinematic robot, no H1 tracker shipped')",
+    "fps": "float: 30",
+    "robot_qpos": "(T, 26) float32 the robot's reaction: root position (m), root quaternion "
+                  "(w, x, y, z), the 19 hinges (rad) in envs.h1.JOINT_NAMES order",
+    "robot_keypoints": "(T, K, 3) float32 the robot's keypoints (world, m)",
+    "keypoint_names": "(K,) str",
+    "hinge_names": "(19,) str",
+    "reference_qpos": "(T, 26) float32 the retargeted kinematic qpos (= robot_qpos when "
+                      "kinematic)",
+    "reference_keypoints": "(T, K, 3) float32 the scaled human reactor's keypoints the "
+                           "retargeting fits (the 'scaled reference')",
+    "keypoint_error": "(T,) float32 mean distance (m) of robot_keypoints to "
+                      "reference_keypoints per frame",
+    "tracking_error": "(T,) float32 mean distance (m) of robot_keypoints to the retargeted "
+                      "qpos' keypoints (0 when kinematic)",
+    "physics_events": "(E,) int frames where a fallen robot was put back on the reference",
+    "actor": "(T, 22, 3) float32 the actor moved with the scene (the robot's world)",
+    "actor_input": "(T, 22, 3) float32 the actor as given (calibrated)",
+    "reactor_plan": "(T, 22, 3) float32 the planned human reactor (before retargeting)",
+    "scene_factor": "float: the factor the actor was scaled by",
+    "text": "str: the prompt ('' if none)",
+}
+
+
+def check_robot(name: str) -> str:
+    """The robot name if known (``ROBOTS``), else ValueError listing the known ones."""
+    if name not in ROBOTS:
+        raise ValueError(f"unknown robot {name!r}: expected one of {list(ROBOTS)} "
+                         f"(or 'human' for the simulated person)")
+    return name
+
+
+def check_model() -> Path:
+    """The H1 model folder (``envs.h1.model_dir``); FileNotFoundError naming the folder it
+    looked in and ``$HUMANX_H1_DIR`` when the model is missing."""
+    from envs import h1
+
+    return h1.model_dir()
+
+
+def check_capture(joints, name: str = "actor", min_frames: int = MIN_FRAMES) -> np.ndarray:
+    """A capture that can be retargeted, as float32 (T, 22, 3). MotionFormatError naming
+    ``name`` for a wrong shape, NaN/inf frames left after loading, a person height outside
+    0.5-2.5 m (``envs.retarget.check_joints``), or fewer than ``min_frames`` frames."""
+    from envs import retarget as RT
+    from humanx_jax.motion import MotionFormatError
+
+    j = RT.check_joints(joints, name)
+    if len(j) < min_frames:
+        raise MotionFormatError(f"{name}: cannot retarget: {len(j)} frame(s), need at least "
+                                f"{min_frames}")
+    return j
+
+
+def retarget_reaction(reactor, actor, predicted_actor=None, config=None,
+                      name: str = "reactor") -> dict:
+    """The planned human reaction on the H1, the actor moved with the scene.
+
+    reactor, actor: (T, 22, 3) world joints, Z up, metres, floor at z = 0, 30 fps;
+    predicted_actor: optional (T, 22, 3) the planner's prediction of the actor (default: actor);
+    config: ``envs.retarget.RetargetConfig`` (default: its defaults, as the H1 tracker's data).
+    -> dict: qpos (T, 26), keypoints (T, K, 3) the robot's, targets (T, K, 3) the scaled human
+    keypoints fitted, error (T, K) their distances (m), actor / predicted_actor (T, 22, 3)
+    scaled with the scene, scene_factor, scale (the robot/person height ratio).
+    """
+    from envs import h1_tracking as HT
+    from envs import retarget as RT
+
+    config = RT.RetargetConfig() if config is None else config
+    r = check_capture(reactor, name)
+    a = np.asarray(actor, np.float32)
+    p = a if predicted_actor is None else np.asarray(predicted_actor, np.float32)
+    for what, x in (("actor", a), ("predicted actor", p)):
+        if x.shape != r.shape or not np.isfinite(x).all():
+            raise ValueError(f"{what} must be finite {r.shape} like the reactor, got {x.shape}")
+    res = HT.retarget_clips([r], [name], config, batch=1)[0]
+    k = HT.scene_factor(r, config)
+    return dict(qpos=np.asarray(res.qpos, np.float32),
+                keypoints=np.asarray(res.keypoints, np.float32),
+                targets=np.asarray(res.targets, np.float32),
+                error=np.asarray(res.error, np.float32),
+                actor=HT.scale_actor(a, r, k), predicted_actor=HT.scale_actor(p, r, k),
+                scene_factor=float(k), scale=float(res.scale))
+
+
+# --------------------------------------------------------------------------------------------
+# The H1 tracking policy
+def load_robot_tracker(path):
+    """A ``humanx_jax.policy.Tracker`` trained for the H1 (``train/h1_tracker.py``'s checkpoint
+    format: a tracker checkpoint whose observation/action sizes are the H1 env's).
+    FileNotFoundError for a missing folder; ValueError for a checkpoint of another body."""
+    from envs import h1_tracking as HT
+    from humanx_jax import checkpoint as ckpt
+    from humanx_jax import policy as P
+
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no H1 tracker checkpoint at {path}")
+    try:
+        trk = P.load_tracker(path)
+    except ckpt.CheckpointError as e:
+        raise ValueError(f"--robot-tracker {path}: {e}") from e
+    robot = (trk.meta.get("libraries") or {}).get("robot") or \
+        (trk.meta.get("config") or {}).get("tracker", {}).get("robot")
+    sizes = (int(trk.meta.get("obs_size", -1)), int(trk.meta.get("action_size", -1)))
+    if (robot not in (None, "h1")) or sizes != (HT.OBS_SIZE, HT.ACTION_SIZE):
+        raise ValueError(f"{path}: not an H1 tracker (robot {robot!r}, observation/action sizes "
+                         f"{sizes}; the H1 env's are {(HT.OBS_SIZE, HT.ACTION_SIZE)}): train one "
+                         f"with `humanx train tracker --set tracker.robot=h1`")
+    return trk
+
+
+def tracker_env_config(tracker):
+    """The ``envs.tracking.EnvConfig`` the policy was trained with, in evaluation settings: no
+    actor noise, mismatch or absence, the 0.5 m mean-keypoint failure rule, no auto-restart."""
+    from envs import tracking as TR
+
+    env = dict(tracker.env_config)
+    fields = {f.name for f in dataclasses.fields(TR.EnvConfig)}
+    unknown = sorted(set(env) - fields)
+    if unknown:
+        raise ValueError(f"H1 tracker checkpoint: unknown env settings {unknown}")
+    return TR.EnvConfig(**{**env, "mismatch_prob": 0.0, "actor_noise_std": 0.0,
+                           "absent_prob": 0.0, "eval_mode": True, "restart_on_done": False})
+
+
+def simulate(reactor, actor, tracker, predicted_actor=None, config=None, seed: int = 0,
+             compiler_options=None) -> dict:
+    """The H1 on MJX following the retargeted reaction with a tracking policy.
+
+    reactor, actor, predicted_actor, config: as :func:`retarget_reaction` (the reference library
+    is ``envs.h1_tracking.build`` of them: the same retargeting and scene scaling);
+    tracker: a loaded H1 tracker (:func:`load_robot_tracker`); compiler_options: XLA options of
+    the one compile (tests pass ``{"xla_backend_optimization_level": "0"}``).
+    -> dict: qpos (T, 26) simulated (frame 0 = the reference's), reference_qpos (T, 26),
+    events (E,) frames where a fallen robot was reset onto the reference, seconds (incl. compile).
+    """
+    import jax
+    import jax.numpy as jnp
+
+    from envs import h1_tracking as HT
+    from envs import retarget as RT
+
+    config = RT.RetargetConfig() if config is None else config
+    r = check_capture(reactor, "reactor")
+    lib = HT.build([r], [np.asarray(actor, np.float32)], ["reaction"],
+                   None if predicted_actor is None else [predicted_actor], config)
+    env = HT.H1TrackingEnv(lib, tracker_env_config(tracker))
+    T = lib.num_frames
+
+    def rollout(params, rng):
+        s0 = env.reset_to(rng, 0, 0)
+
+        def body(s, _):
+            s1 = env.step(s, tracker.act(params, s.obs))
+            fell = (s1.metrics["fail"] > 0) & (s1.info["t"] < T - 1)
+            back = env.reset_to(s1.info["rng"], 0, s1.info["t"])
+            s2 = jax.tree.map(lambda b, x: jnp.where(fell, b, x), back, s1)
+            return s2, (s2.pipeline_state.qpos, fell)
+
+        _, (q, fell) = jax.lax.scan(body, s0, None, length=T - 1)
+        return jnp.concatenate([s0.pipeline_state.qpos[None], q]), fell
+
+    t0 = time.time()
+    key = jax.random.PRNGKey(seed)
+    fn = jax.jit(rollout).lower(tracker.params, key).compile(compiler_options)
+    qpos, fell = jax.device_get(fn(tracker.params, key))
+    return dict(qpos=np.asarray(qpos, np.float32), reference_qpos=np.asarray(lib.qpos, np.float32),
+                events=(np.nonzero(np.asarray(fell))[0] + 1).astype(np.int64),
+                seconds=time.time() - t0)
+
+
+# --------------------------------------------------------------------------------------------
+def react_robot(reactor, actor, tracker=None, predicted_actor=None, config=None, seed: int = 0,
+                compiler_options=None) -> dict:
+    """The robot's reaction to the actor, given the planned human reaction.
+
+    reactor, actor: (T, 22, 3) (the planned human reactor and the actor, world, 30 fps);
+    tracker: None (kinematic: the retargeted qpos is the reaction) or a loaded H1 tracker
+    (:func:`load_robot_tracker`: simulated on MJX, :func:`simulate`).
+    -> dict: mode ('kinematic' / 'physics'), note, qpos (T, 26) the robot's reaction,
+    keypoints (T, K, 3) its keypoints, actor (T, 22, 3) scaled with the scene,
+    keypoint_error (T,) mean distance (m) of the robot's keypoints to the scaled human
+    reference, tracking_error (T,) to the retargeted qpos' keypoints, reference_qpos,
+    reference_keypoints (the scaled human keypoints), retarget_keypoints, events (E,),
+    scene_factor, seconds.
+    """
+    import jax.numpy as jnp
+
+    from envs import retarget as RT
+
+    t0 = time.time()
+    rt = retarget_reaction(reactor, actor, predicted_actor, config)
+    out = dict(reference_qpos=rt["qpos"], reference_keypoints=rt["targets"],
+               retarget_keypoints=rt["keypoints"], actor=rt["actor"],
+               scene_factor=rt["scene_factor"])
+    if tracker is None:
+        qpos, kp, events = rt["qpos"], rt["keypoints"], np.zeros(0, np.int64)
+        mode, note = "kinematic", KINEMATIC_NOTE
+    else:
+        sim = simulate(reactor, actor, tracker, predicted_actor, config, seed, compiler_options)
+        qpos, events = sim["qpos"], sim["events"]
+        kp = np.asarray(RT.keypoints_from_qpos(RT.default_kinematics(), jnp.asarray(qpos)),
+                        np.float32)
+        mode = "physics"
+        note = (f"simulated H1 (MJX) driven by an H1 tracking policy, {len(events)} physics "
+                f"event(s)")
+    err = np.linalg.norm(kp - rt["targets"], axis=-1).mean(-1).astype(np.float32)
+    trk = np.linalg.norm(kp - rt["keypoints"], axis=-1).mean(-1).astype(np.float32)
+    out.update(mode=mode, note=note, qpos=np.asarray(qpos, np.float32), keypoints=kp,
+               keypoint_error=err, tracking_error=trk, events=events,
+               seconds=time.time() - t0)
+    return out
+
+
+def save_robot_npz(path, out: dict, reactor_plan, actor_input, text: str | None = None) -> Path:
+    """Write a :func:`react_robot` result (keys and shapes: ``NPZ_KEYS``), atomically."""
+    from envs import h1
+    from envs import retarget as RT
+    from humanx_jax.motion import atomic_write
+
+    arrays = dict(robot=np.array("h1"), mode=np.array(out["mode"]), note=np.array(out["note"]),
+                  fps=np.float32(30.0), robot_qpos=out["qpos"], robot_keypoints=out["keypoints"],
+                  keypoint_names=np.array(RT.KEYPOINT_NAMES),
+                  hinge_names=np.array(h1.JOINT_NAMES), reference_qpos=out["reference_qpos"],
+                  reference_keypoints=out["reference_keypoints"],
+                  keypoint_error=out["keypoint_error"], tracking_error=out["tracking_error"],
+                  physics_events=np.asarray(out["events"], np.int64), actor=out["actor"],
+                  actor_input=np.asarray(actor_input, np.float32),
+                  reactor_plan=np.asarray(reactor_plan, np.float32),
+                  scene_factor=np.float32(out["scene_factor"]), text=np.array(text or ""))
+    assert set(arrays) == set(NPZ_KEYS)
+    return atomic_write(path, lambda f: np.savez_compressed(f, **arrays))
+
+
+def summary(out: dict) -> dict:
+    """A one-line JSON-able summary of a :func:`react_robot` result."""
+    from envs import h1
+    from envs import retarget as RT
+
+    kin = RT.default_kinematics()
+    lim = h1.joint_range(RT.default_model())
+    q = out["qpos"][:, 7:]
+    over = np.maximum(np.maximum(lim[:, 0] - q, q - lim[:, 1]), 0.0)
+    return {"mode": out["mode"], "frames": int(len(out["qpos"])),
+            "keypoint_error_mm": round(1000 * float(out["keypoint_error"].mean()), 1),
+            "keypoint_error_max_mm": round(1000 * float(out["keypoint_error"].max()), 1),
+            "tracking_error_mm": round(1000 * float(out["tracking_error"].mean()), 1),
+            "limit_violations": RT.limit_violations(kin, out["qpos"], tol=1e-3),
+            "max_limit_excess_rad": round(float(over.max()), 4),
+            "physics_events": int(len(out["events"])),
+            "scene_factor": round(float(out["scene_factor"]), 3),
+            "min_pelvis_distance_m": round(float(np.min(np.linalg.norm(
+                out["actor"][:, 0, :2] - out["qpos"][:, :2], axis=-1))), 3),
+            "seconds": round(float(out["seconds"]), 1)}
