@@ -77,15 +77,18 @@ def save_planner(directory, planner: Planner, params, stats):
     return ckpt.save(directory, 0, state, meta, max_to_keep=1)
 
 
-def tracker_params(hidden=(32, 32), zero_policy: bool = False, seed: int = 0):
-    """(networks, params) of a random tracker (optionally with a zero policy output)."""
+def tracker_params(hidden=(32, 32), zero_policy: bool = False, seed: int = 0,
+                   output_scale: float = 1.0):
+    """(networks, params) of a random tracker; the policy's output layer is multiplied by
+    ``output_scale`` (0 with ``zero_policy``: a zero policy output)."""
     nets = P.make_networks(T.OBS_SIZE, 63, hidden, hidden)
     params = P.init_params(nets, T.OBS_SIZE, jax.random.PRNGKey(seed))
-    if zero_policy:
+    scale = 0.0 if zero_policy else float(output_scale)
+    if scale != 1.0:
         norm, pol, val = params
         last = sorted(pol["params"])[-1]
         pol = {"params": {**pol["params"], last: jax.tree_util.tree_map(
-            jnp.zeros_like, pol["params"][last])}}
+            lambda x: scale * x, pol["params"][last])}}
         params = (norm, pol, val)
     return nets, params
 

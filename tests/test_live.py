@@ -237,24 +237,18 @@ def test_warmup_pose_faces_actor():
     np.testing.assert_allclose(w, standing_pose((WARMUP_DISTANCE, 0.0), np.pi), atol=1e-5)
 
 
-class NaNStepper:
-    """A faulty reactor stepper (returns NaN every other frame): the loop must not pass it on."""
-    name = "nan-fault"
-
-    def __init__(self):
-        self.i = 0
-
-    def reset(self, reactor):
-        pass
-
-    def step(self, target, actor):
-        self.i += 1
-        return np.full((22, 3), np.nan) if self.i % 2 else target
-
-
 def test_loop_ticks_plans_and_guards_nan(online, actor_clip):
-    live = LiveLoop(online, FileSource(actor_clip), stepper=NaNStepper(),
-                    config=LoopConfig(replan_every=10))
+    import jax.numpy as jnp
+
+    live = LiveLoop(online, FileSource(actor_clip), config=LoopConfig(replan_every=10))
+    track, calls = live._track, [0]
+
+    def faulty(*args):   # a faulty frame function: NaN every other frame; must not pass on
+        state, out = track(*args)
+        calls[0] += 1
+        return state, (dict(out, reactor=jnp.full((22, 3), jnp.nan)) if calls[0] % 2 else out)
+
+    live._track = faulty
     frames = []
     now = 1000.0
     for i in range(60):
@@ -279,10 +273,11 @@ def test_stream_basic_and_http(server, actor_clip):
         assert (hello["type"] == "hello" and hello["accepts_actor"]
                 and hello["joint_names"] == list(JOINT_NAMES))
         stream(ws, actor_clip, 0, 75)
-        r.pump(0.3)
+        # the frame whose statistics count all 75 messages (a loaded CPU delays it past 0.3 s)
+        last = r.wait_for(lambda m: m["type"] == "frame"
+                          and m["stats"]["source"]["accepted"] == 75, 20.0)
     assert_finite_frames(r.frames)
     assert not r.errors
-    last = r.frames[-1]
     assert last["stats"]["plans"] >= 2 and last["stats"]["source"]["accepted"] == 75
     assert 0 <= last["stats"]["latency_ms_p50"] < 200 and last["stats"]["actor_stale"] is False
     np.testing.assert_allclose(np.asarray(r.frames[-5]["actor"]).shape, (22, 3))

@@ -1,7 +1,8 @@
-"""Live mode with physics: humanx_jax/live/physics.PhysicsStepper (the tracker + MJX through the
-same jit-compiled TrackerPhysics.track as the interaction step) alone and inside the real server,
-fed by a real WebSocket client. Planner: a tiny real one (fresh weights: every plan is the
-standing pose, see tests/physics_utils); tracker: a random real checkpoint with a zero policy."""
+"""Live mode with physics: the live loop with a tracker (``live.physics.LiveTracker``) runs the
+interaction step's jit-compiled ``track_frame`` (tracker + MJX) every tick, alone and inside the
+real server fed by a real WebSocket client. Planner: a tiny real one (fresh weights: every plan
+is the standing pose, see tests/physics_utils); tracker: a random real checkpoint with a zero
+policy. (tests/test_live_interaction.py: the live reactor equals the batch rollout's.)"""
 
 from __future__ import annotations
 
@@ -16,10 +17,9 @@ from websockets.sync.client import connect
 from envs import humanoid as H
 from envs import motion_lib as ML
 from humanx_jax.live.loop import LiveLoop, LoopConfig
-from humanx_jax.live.physics import load_stepper
+from humanx_jax.live.physics import load_live_tracker
 from humanx_jax.live.server import LiveServer, start_in_thread
-from humanx_jax.live.sources import StreamSource
-from humanx_jax.skeleton import standing_pose
+from humanx_jax.live.sources import FileSource, StreamSource
 from tests.physics_utils import OPT0, random_tracker, standing_pair, tiny_planner
 
 
@@ -30,11 +30,9 @@ def _strict(text: str) -> dict:
 
 
 @pytest.fixture(scope="module")
-def stepper(tmp_path_factory):
+def tracker(tmp_path_factory):
     path = random_tracker(tmp_path_factory.mktemp("live_physics") / "tracker", zero_policy=True)
-    st = load_stepper(path, compiler_options=OPT0)
-    st.warm_up()
-    return st
+    return load_live_tracker(path, compiler_options=OPT0)
 
 
 @pytest.fixture(scope="module")
@@ -43,34 +41,36 @@ def online():
 
     planner, params, stats = tiny_planner(history=4, future=8)
     zero = np.zeros(planner.cfg.denoiser.text_dim, np.float32)
-    o = OnlinePlanner(planner, params, stats, lambda prompt: zero)
-    LiveLoop(o, StreamSource()).warm_up()
-    return o
+    return OnlinePlanner(planner, params, stats, lambda prompt: zero)
 
 
-def test_stepper_holds_a_standing_target_and_survives_faults(stepper):
-    want = ML.standing_motion(1, root_xy=(0.4, -0.2), yaw=0.5).joints[0]   # the model's stance
-    target = standing_pose((0.4, -0.2), 0.5)             # planner convention (pelvis 2.4 cm up)
-    actor = standing_pose((1.6, 0.3), 0.5 + np.pi)
-    stepper.reset(target)
-    outs = [stepper.step(target, actor) for _ in range(20)]
+def test_loop_holds_the_standing_plan_and_survives_faults(online, tracker):
+    want = ML.standing_motion(1, root_xy=(0.0, 0.0), yaw=0.0).joints[0]   # the model's stance
+    _, actor, _ = standing_pair(30)                       # WARMUP_DISTANCE away, facing it
+    live = LiveLoop(online, FileSource(actor), tracker=tracker, config=LoopConfig(replan_every=5))
+    live.warm_up()
+    now, outs = 1000.0, []
+    for _ in range(20):
+        if live.plan_due():
+            assert live.plan_once()
+        now += 1 / 30
+        outs.append(live.tick(now)["reactor"])
     assert all(o.shape == (22, 3) and np.isfinite(o).all() for o in outs)
-    assert max(np.abs(o - want).max() for o in outs) < 0.04    # the running floor puts it down
-    assert stepper.events == 0
-    # a NaN target holds the last one; a NaN physics state resets with an event
-    out = stepper.step(np.full((22, 3), np.nan, np.float32), actor)
-    assert np.isfinite(out).all() and np.abs(out - want).max() < 0.04
-    d = stepper.state.data
-    stepper.state = stepper.state.replace(data=d.replace(qpos=jnp.full_like(d.qpos, jnp.nan)))
-    out = stepper.step(target, actor)
-    assert np.isfinite(out).all() and stepper.events == 1
+    assert max(np.abs(o - want).max() for o in outs) < 0.05
+    assert live.counts["physics_resets"] == 0 and live.counts["plans"] >= 3
+    # a NaN physics state resets the humanoid standing, with an event; the output stays finite
+    d = live.state.data
+    live.state = live.state.replace(data=d.replace(qpos=jnp.full_like(d.qpos, jnp.nan)))
+    out = live.tick(now + 1 / 30)["reactor"]
+    assert np.isfinite(out).all() and live.counts["physics_resets"] == 1
     assert abs(out[0, 2] - H.standing_root_height()) < 1e-3
     np.testing.assert_allclose(out[0, :2], want[0, :2], atol=0.03)
-    assert stepper._step._cache_size() == 1                    # no retrace after warm_up
+    assert live._track._cache_size() == 1                     # no retrace after warm_up
 
 
-def test_server_streams_the_simulated_reactor(online, stepper):
-    live = LiveLoop(online, StreamSource(), stepper=stepper, config=LoopConfig(replan_every=5))
+def test_server_streams_the_simulated_reactor(online, tracker):
+    live = LiveLoop(online, StreamSource(), tracker=tracker, config=LoopConfig(replan_every=5))
+    live.warm_up()
     th = start_in_thread(LiveServer(live))
     frames, errors = [], []
     try:

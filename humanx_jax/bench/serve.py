@@ -40,11 +40,12 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
     """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping). -> figures."""
     from websockets.sync.client import connect
 
-    from humanx_jax.live.loop import LiveLoop, LoopConfig
+    from humanx_jax.live.loop import LiveLoop, LoopConfig, single_threaded_kernels
     from humanx_jax.live.server import LiveServer, start_in_thread
     from humanx_jax.live.sources import StreamSource
     from humanx_jax.planner.checkpoint import load_online_planner
 
+    single = single_threaded_kernels()   # as `humanx serve` does (before any JAX computation)
     joints = np.asarray(joints, np.float32)
     online, _ = load_online_planner(checkpoint, seed)
     live = LiveLoop(online, StreamSource(), prompt=prompt,
@@ -136,14 +137,17 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
         "rss_mb_start": rss[0][1], "rss_mb_end": rss[-1][1],
         "rss_mb_max": max(r for _, r in rss),
         "rss_mb_second_half_range": (max(half) - min(half)) if half else float("nan"),
+        "single_threaded_kernels": single,
     }
 
 
 def bench_serve(args):
     """CLI entry:
     ``humanx bench serve [--seconds S] [--actor FILE] [--fps F] [--text T] [--json]``."""
+    from humanx_jax.live.loop import single_threaded_kernels
     from humanx_jax.live.server import make_source
 
+    single_threaded_kernels()          # before the source's first JAX computation
     src = make_source(args.actor or "synthetic:handshake:7", getattr(args, "fps", None))
     prompt = args.text if getattr(args, "text", None) is not None else src.text
     print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}",

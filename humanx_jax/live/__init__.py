@@ -2,7 +2,8 @@
 
 protocol.py  message schema, layouts (SMPL-22, Kinect-25, CMU BVH), validation, completion
 sources.py   actor sources: the WebSocket stream, a file replayed in real time, a synthetic clip
-loop.py      the 30 Hz loop, the planner thread and the pluggable reactor stepper
+loop.py      the 30 Hz loop and the planner thread, on the two halves of the interaction step
+physics.py   the tracker + MJX humanoid for ``serve --physics``
 server.py    the asyncio WebSocket + HTTP server (``humanx serve``)
 See PROTOCOL.md for the wire format.
 """

@@ -1,110 +1,116 @@
-"""The real-time loop: reactor frames at 30 Hz, the planner in its own thread.
+"""The real-time loop: reactor frames at 30 Hz, the planner in its own thread, both halves of the
+one interaction step (:mod:`humanx_jax.interaction`).
 
 Two threads (plus the server's asyncio thread that feeds the actor source):
 
 * the **frame loop** (:meth:`LiveLoop.tick`, 30 Hz on absolute deadlines): takes the newest actor
-  frame from the source, picks the reactor *target* from the current plan (the plan frame for
-  this instant, cross-faded over ``blend_frames`` after a plan switch), hands it to the
-  **reactor stepper**, appends both people to the history and emits a frame;
+  frame from the source and calls the jit-compiled
+  :meth:`InteractionSystem.track_frame <humanx_jax.interaction.InteractionSystem.track_frame>`
+  with the current plan -- the same frame function that ``humanx react --physics`` and
+  ``humanx eval`` run inside their ``lax.scan`` (:meth:`InteractionSystem.rollout`), with the
+  tracker and MJX when a tracker is given (``serve --physics``), else the kinematic plan frame;
+  then it emits the frame;
 * the **planner thread**: every ``replan_every`` frames (and at once after a prompt change) it
-  snapshots the last h frames of both people, runs :meth:`OnlinePlanner.plan` (the same
-  jit-compiled ``Planner.sample_window`` as the batch path) and hands the new k-frame plan over.
-  The plan's frame 0 is the frame right after its history, so while it computes the loop keeps
-  playing the previous plan (the plan horizon k=40 frames is the slack); when it arrives, the
-  frames already past are skipped.
+  snapshots the interaction state (the last h frames of both people) and the current plan, runs
+  the jit-compiled :meth:`InteractionSystem.replan` and hands the new plan over. The plan's frame
+  0 is the frame right after its history, so while it computes the loop keeps following the
+  previous plan (the plan horizon k=40 frames is the slack); when it arrives, ``track_frame``
+  skips the frames already past (it takes plan frame ``t - plan.start``).
 
-The reactor stepper is pluggable (:class:`ReactorStepper`): :class:`KinematicStepper` plays the
-plan frame by frame; a physics stepper (the MJX tracker's ``interaction_step``, added later) gets
-the same ``(target, actor)`` per frame and returns the simulated reactor pose.
+With the planner run at the batch step's frames (``plan_once`` before the tick of frame
+h + i * replan_every) the live reactor is the batch rollout's (tests/test_live_interaction.py).
+Before h actor frames exist the reactor is the warm-up pose (``skeleton.warmup_pose``).
 
-Nothing in the loop can emit NaN: a non-finite plan is discarded and a non-finite stepper output
-is replaced by the last good reactor frame (both counted in the statistics).
+Nothing in the loop can emit NaN: ``track_frame`` holds the last good reactor and replaces a
+non-finite plan by a hold (``plan_nan`` in the statistics), and the loop replaces a non-finite
+frame (a fault) by the last good reactor frame (``stepper_nan``).
 
 The actor frames arrive already in the project frame: the source moves each one with its
 ``calibrator`` (``live.sources.Calibrator``: the floor and up direction, estimated from the stream
 or given) before anything else; its estimate is in the statistics (``calibration``).
+
+The two threads each run XLA computations on the CPU. With XLA's default, every kernel of both
+splits over one shared intra-op thread pool, so a tick's small frame function waits behind the
+planner's large kernels: ``humanx serve`` and ``humanx bench serve`` call
+:func:`single_threaded_kernels` first, so that each computation keeps to its own thread (one
+core each on a 2-core laptop; benchmarks/NOTES.md, issue 26: frame p99 40 -> 16 ms).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass
-from typing import Callable, Protocol
+from typing import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from humanx_jax import skeleton as S
 from humanx_jax.config import DEFAULT_REPLAN_EVERY
+from humanx_jax.interaction import InteractionSystem
 from humanx_jax.live.sources import ActorSample
-from humanx_jax.skeleton import FPS, WARMUP_DISTANCE, standing_pose
+
+KERNEL_THREAD_FLAG = "--xla_cpu_multi_thread_eigen=false"
 
 
-class ReactorStepper(Protocol):
-    """Per-frame reactor source. ``reset(reactor)`` with the (22, 3) starting pose;
-    ``step(target (22, 3), actor (22, 3)) -> (22, 3)`` the reactor pose of this frame."""
-    name: str
+def single_threaded_kernels() -> bool:
+    """Add :data:`KERNEL_THREAD_FLAG` to ``XLA_FLAGS`` before JAX starts its CPU backend (module
+    docstring); a setting of ``xla_cpu_multi_thread_eigen`` already in ``XLA_FLAGS`` is kept.
+    -> whether the kernels are single-threaded: the flag is in ``XLA_FLAGS`` (False when the
+    user chose otherwise or a backend had started before this call)."""
+    import os
 
-    def reset(self, reactor: np.ndarray) -> None: ...
+    from jax._src import xla_bridge
 
-    def step(self, target: np.ndarray, actor: np.ndarray) -> np.ndarray: ...
-
-
-class KinematicStepper:
-    """Plays the current plan frame by frame (the target is the pose)."""
-    name = "kinematic"
-
-    def reset(self, reactor: np.ndarray) -> None:
-        pass
-
-    def step(self, target: np.ndarray, actor: np.ndarray) -> np.ndarray:
-        return target
+    flags = os.environ.get("XLA_FLAGS", "")
+    if KERNEL_THREAD_FLAG in flags:
+        return True
+    if "xla_cpu_multi_thread_eigen" in flags or xla_bridge.backends_are_initialized():
+        return False
+    os.environ["XLA_FLAGS"] = f"{flags} {KERNEL_THREAD_FLAG}".strip()
+    return True
 
 
 @dataclass
 class LoopConfig:
-    fps: float = FPS
+    fps: float = S.FPS
     replan_every: int = DEFAULT_REPLAN_EVERY   # frames between plan starts (0.33 s; paper: 2 s)
-    blend_frames: int = 6        # cross-fade length after a plan switch
     stale_after: float = 0.5     # s without a new actor frame -> "actor_stale" in the stats
     max_catchup: float = 0.5     # s behind schedule -> resynchronise the clock (frames dropped)
     stats_window: int = 300      # frames in the rolling percentiles
 
 
-_STAND0 = standing_pose((0.0, 0.0), 0.0).astype(np.float64)
-
-
-def _rot_z(yaw: float) -> np.ndarray:
-    c, s = np.cos(yaw), np.sin(yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def heading_yaw_np(joints: np.ndarray) -> float:
-    """NumPy twin of skeleton.heading_yaw for one frame (22, 3) (no JAX dispatch in the loop)."""
-    across = (joints[1] - joints[2]) + (joints[16] - joints[17])
-    return float(np.arctan2(-across[0], across[1]))
-
-
 def standing_at(xy, yaw: float) -> np.ndarray:
-    """skeleton.standing_pose(xy, yaw) in NumPy. -> (22, 3) float32."""
-    root = np.array([xy[0], xy[1], _STAND0[0, 2]])
-    return ((_STAND0 - _STAND0[0]) @ _rot_z(yaw).T + root).astype(np.float32)
+    """``skeleton.standing_pose(xy, yaw)``. -> (22, 3) float32."""
+    return S.standing_pose(xy, yaw)
 
 
-def warmup_pose(actor: np.ndarray, distance: float = WARMUP_DISTANCE) -> np.ndarray:
-    """The waiting reactor: standing ``distance`` m in front of ``actor`` (22, 3), facing it."""
-    yaw = heading_yaw_np(actor)
-    xy = actor[0, :2] + float(distance) * np.array([np.cos(yaw), np.sin(yaw)])
-    return standing_at(xy, yaw + np.pi)
+def warmup_pose(actor: np.ndarray, distance: float = S.WARMUP_DISTANCE) -> np.ndarray:
+    """``skeleton.warmup_pose`` of ``actor`` (22, 3) as NumPy (22, 3) float32."""
+    return np.asarray(S.warmup_pose(actor, 1.0, distance), np.float32)
+
+
+@functools.lru_cache(maxsize=16)
+def _system(planner, physics, replan_every: int, scale: float, options: tuple):
+    """One InteractionSystem (and so one set of compiled functions) per planner, tracker and
+    replan interval: loops built again on the same pieces (a test's fresh server) reuse it."""
+    return InteractionSystem(planner, physics, replan_every=int(replan_every),
+                             use_physics=physics is not None,
+                             scale=None if physics is not None else scale,
+                             compiler_options=dict(options) or None)
+
+
+_FRAME_OUT = ("reactor", "plan_age", "plan_exhausted", "reset")
 
 
 @dataclass
-class Plan:
-    n0: int                  # output frame index of the plan's frame 0
-    reactor: np.ndarray      # (k, 22, 3)
-    actor: np.ndarray        # (k, 22, 3) predicted actor
-    arrival: float           # arrival time of the newest actor frame in its history
+class _PlanInfo:
+    arrival: float           # arrival time of the newest actor frame in the plan's history
     made: float              # perf_counter when it was handed over
     first_emitted: bool = False
 
@@ -114,19 +120,33 @@ def _pct(values, q) -> float | None:
 
 
 class LiveLoop:
-    """The live interaction loop. ``online`` is an ``OnlinePlanner``; ``source`` an actor source
-    (``latest(now) -> ActorSample | None``); ``on_frame(frame: dict, text: str)`` is called from
-    the loop thread for every frame (``text`` is the frame as JSON)."""
+    """The live interaction loop. ``online`` is an ``OnlinePlanner`` (planner, parameters,
+    statistics, prompt embedder, seed); ``source`` an actor source (``latest(now) -> ActorSample
+    | None``); ``tracker``: a ``live.physics.LiveTracker`` (the tracker + MJX; None: the
+    kinematic plan is the reactor); ``on_frame(frame: dict, text: str)`` is called from the loop
+    thread for every frame (``text`` is the frame as JSON); compiler_options: for ``jax.jit`` of
+    the loop's functions (default: the tracker's)."""
 
-    def __init__(self, online, source, stepper: ReactorStepper | None = None,
-                 prompt: str | None = None, config: LoopConfig | None = None,
-                 on_frame: Callable[[dict, str], None] | None = None):
+    def __init__(self, online, source, tracker=None, prompt: str | None = None,
+                 config: LoopConfig | None = None,
+                 on_frame: Callable[[dict, str], None] | None = None,
+                 compiler_options: dict | None = None):
         self.online, self.source = online, source
-        self.stepper = stepper or KinematicStepper()
+        self.tracker = tracker
         self.cfg = config or LoopConfig()
         self.on_frame = on_frame
         self.h, self.k = online.h, online.k
         self.warmup_distance = online.warmup_distance   # the planner checkpoint's
+        options = compiler_options or getattr(tracker, "compiler_options", None) or {}
+        options = tuple(sorted(options.items()))
+        self.system = _system(online.planner, None if tracker is None else tracker.physics,
+                              self.cfg.replan_every, float(online.reactor_scale), options)
+        self.params = self.system.params(online.params, online.stats,
+                                         None if tracker is None else tracker.params)
+        self.stepper_name = "kinematic" if tracker is None else "physics"
+        self._track = self.system.track_frame_jit      # the 30 Hz frame function
+        self._replan = self.system.replan_jit          # the planner thread's
+        self._key = jax.random.PRNGKey(int(getattr(online, "seed", 0)))
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
@@ -137,17 +157,15 @@ class LiveLoop:
     # ---------------------------------------------------------------- state
     def reset(self):
         with self._lock:
-            hist = self.h + 2
-            self.actor_hist: deque = deque(maxlen=hist)
-            self.reactor_hist: deque = deque(maxlen=hist)
-            self.arrival_hist: deque = deque(maxlen=hist)
-            self.n = 0
-            self.plan: Plan | None = None
-            self.prev_plan: Plan | None = None
-            self.switch_n = 0
-            self.next_plan_at = 0
-            self.warm: np.ndarray | None = None
-            self.last_reactor = standing_at((self.warmup_distance, 0.0), np.pi)
+            self.state = None          # InteractionState (None: no actor frame yet)
+            self._t = 0                # its frame counter state.t, mirrored on the host
+            self.plan = None           # the Plan the next frame follows
+            self.n = 0                 # output frame number
+            self.next_plan_at = 0      # interaction frame (state.t) of the next plan
+            self._info: _PlanInfo | None = None
+            self._arrival: float | None = None
+            self._plan_age: int | None = None
+            self.last_reactor = warmup_pose(standing_at((0.0, 0.0), 0.0), self.warmup_distance)
             self.last_seq = -1
             self.generation = getattr(self, "generation", 0) + 1
             w = self.cfg.stats_window
@@ -157,7 +175,8 @@ class LiveLoop:
             self._last_emit: float | None = None
             self._last_sample: ActorSample | None = None
             self.counts = {"frames": 0, "late": 0, "dropped": 0, "plans": 0, "plan_exhausted": 0,
-                           "plan_nan": 0, "stepper_nan": 0, "actor_repeats": 0, "plan_errors": 0}
+                           "plan_nan": 0, "stepper_nan": 0, "actor_repeats": 0, "plan_errors": 0,
+                           "physics_resets": 0}
             self.last_error: str | None = None
 
     def restart(self):
@@ -166,12 +185,9 @@ class LiveLoop:
         warm-up in front of that actor; frame numbers, counters and statistics carry on.
         A plan still being computed for the old interaction is discarded (``generation``)."""
         with self._lock:
-            self.actor_hist.clear()
-            self.reactor_hist.clear()
-            self.arrival_hist.clear()
-            self.plan = self.prev_plan = None
-            self.switch_n = self.next_plan_at = self.n
-            self.warm = None
+            self.state = self.plan = self._info = None
+            self._plan_age, self._t = None, 0
+            self.next_plan_at = 0
             self.generation += 1
             self.counts["restarts"] = self.counts.get("restarts", 0) + 1
 
@@ -182,50 +198,53 @@ class LiveLoop:
             self.next_plan_at = 0
         self._wake.set()
 
+    def _text(self, prompt):
+        emb = jnp.asarray(self.online.embed(prompt), jnp.float32)
+        return emb, jnp.float32(1.0 if prompt else 0.0)
+
     # ---------------------------------------------------------------- planner
     def warm_up(self):
-        """Compile the planner (and embed the prompt) before serving: one throw-away plan."""
-        a = standing_at((0.0, 0.0), 0.0)
-        r = warmup_pose(a, self.warmup_distance)
-        self.online.reset()
-        self.online.actor, self.online.reactor = [a] * self.h, [r] * self.h
-        self.online.plan(self.prompt)
+        """Compile the frame function and the planner (and embed the prompt) before serving:
+        throw-away frames and one throw-away plan."""
+        a = jnp.asarray(standing_at((0.0, 0.0), 0.0))
+        st = self.system.init_jit(a, self._key)
+        st, _ = self._track(self.params, st, st.plan, a)
+        plan = self._replan(self.params, st, *self._text(self.prompt))
+        st, out = self._track(self.params, st, plan, a)
+        jax.block_until_ready(out)
         if self.prompt:
-            self.online.plan(None)
-        self.online.reset()
+            self._text(None)
+
+    def plan_due(self) -> bool:
+        """Whether the next frame should follow a new plan (h frames seen, replan time)."""
+        with self._lock:
+            return (self.state is not None and self._t >= self.h
+                    and self._t >= self.next_plan_at)
 
     def plan_once(self) -> bool:
         """Run one plan now if the history allows. -> whether a plan was handed over."""
         with self._lock:
-            if len(self.actor_hist) < self.h:
+            if self.state is None or self._t < self.h:
                 return False
-            a = list(self.actor_hist)[-self.h:]
-            r = list(self.reactor_hist)[-self.h:]
-            arrival = self.arrival_hist[-1]
-            n0, prompt, gen = self.n, self.prompt, self.generation
-            self.next_plan_at = n0 + self.cfg.replan_every
+            snap = self.state.replace(plan=self.plan)   # the plan it replaces: hold, counter
+            arrival, prompt, gen = self._arrival, self.prompt, self.generation
+            self.next_plan_at = self._t + self.cfg.replan_every
         t0 = time.perf_counter()
-        self.online.actor, self.online.reactor = a, r
         try:
-            out = self.online.plan(prompt)
+            plan = jax.block_until_ready(self._replan(self.params, snap, *self._text(prompt)))
         except Exception as e:  # a planner fault must not kill the live loop
             with self._lock:
                 self.counts["plan_errors"] += 1
                 self.last_error = f"planner: {type(e).__name__}: {e}"
             return False
         ms = 1000 * (time.perf_counter() - t0)
-        reactor = np.asarray(out["reactor"], np.float32)
-        if not np.isfinite(reactor).all():
-            with self._lock:
-                self.counts["plan_nan"] += 1
-            return False
-        actor = np.asarray(out["actor"], np.float32)
         with self._lock:
             if gen != self.generation:
                 return False
-            self.prev_plan = self.plan
-            self.plan = Plan(n0, reactor, actor, arrival, time.perf_counter())
-            self.switch_n = self.n
+            if int(plan.bad) > int(snap.plan.bad):   # non-finite: replaced by a hold
+                self.counts["plan_nan"] += 1
+            self.plan = plan
+            self._info = _PlanInfo(arrival, time.perf_counter())
             self.counts["plans"] += 1
             self._plan_ms.append(ms)
         return True
@@ -234,29 +253,31 @@ class LiveLoop:
         while not self._stop.is_set():
             self._wake.wait(0.05)
             self._wake.clear()
-            with self._lock:
-                due = len(self.actor_hist) >= self.h and self.n >= self.next_plan_at
-            if due and not self._stop.is_set():
+            if self.plan_due() and not self._stop.is_set():
                 self.plan_once()
 
     # ---------------------------------------------------------------- frame loop
-    def _target(self, n: int) -> tuple[np.ndarray, int | None]:
-        p = self.plan
-        if p is None:
-            return self.warm, None
-        i = n - p.n0
-        if i >= self.k:
+    def _step(self, actor: np.ndarray) -> tuple[np.ndarray, int | None]:
+        """One interaction frame through the compiled frame function (lock held).
+        -> (reactor (22, 3), plan frame index or None in warm-up)."""
+        a = jnp.asarray(actor, jnp.float32)
+        if self.state is None:
+            self.state = self.system.init_jit(a, self._key)
+            self.plan, self._t = self.state.plan, 0
+        try:
+            state, out = self._track(self.params, self.state, self.plan, a)
+            out = jax.device_get({k: out[k] for k in _FRAME_OUT})   # what the loop reads
+        except Exception as e:
+            self.last_error = f"frame: {type(e).__name__}: {e}"
+            return np.full((22, 3), np.nan, np.float32), None
+        self.state, self._t = state, self._t + 1
+        age = int(out["plan_age"])
+        self._plan_age = None if age < 0 else age
+        if bool(out["plan_exhausted"]):
             self.counts["plan_exhausted"] += 1
-        i = min(max(i, 0), self.k - 1)
-        target = p.reactor[i]
-        b = self.cfg.blend_frames
-        since = n - self.switch_n
-        if b > 0 and since < b:
-            old = (self.warm if self.prev_plan is None else
-                   self.prev_plan.reactor[min(max(n - self.prev_plan.n0, 0), self.k - 1)])
-            w = (since + 1) / (b + 1)
-            target = (1.0 - w) * old + w * target
-        return target.astype(np.float32), i
+        if bool(out["reset"]):
+            self.counts["physics_resets"] += 1
+        return np.asarray(out["reactor"], np.float32), None if age < 0 else min(age, self.k - 1)
 
     def tick(self, now: float | None = None) -> dict:
         """One frame: read the actor, step the reactor, record, emit. -> the frame dict."""
@@ -269,21 +290,11 @@ class LiveLoop:
                 actor, reactor, plan_i = None, self.last_reactor, None
             else:
                 actor = sample.joints
-                if self.warm is None:
-                    self.warm = warmup_pose(actor, self.warmup_distance)
-                    self.stepper.reset(self.warm)
-                target, plan_i = self._target(n)
-                try:
-                    reactor = np.asarray(self.stepper.step(target, actor), np.float32)
-                except Exception as e:
-                    self.last_error = f"stepper: {type(e).__name__}: {e}"
-                    reactor = np.full((22, 3), np.nan, np.float32)
+                reactor, plan_i = self._step(actor)
                 if reactor.shape != (22, 3) or not np.isfinite(reactor).all():
                     self.counts["stepper_nan"] += 1
                     reactor = self.last_reactor
-                self.actor_hist.append(actor)
-                self.reactor_hist.append(reactor)
-                self.arrival_hist.append(sample.arrival)
+                self._arrival = sample.arrival
                 self.last_reactor = reactor
                 self.n = n + 1
             emit = time.perf_counter()
@@ -296,8 +307,8 @@ class LiveLoop:
                     self.last_seq = sample.seq
                 else:
                     self.counts["actor_repeats"] += 1
-            p = self.plan
-            if p is not None and not p.first_emitted:
+            p = self._info
+            if p is not None and not p.first_emitted and p.arrival is not None:
                 p.first_emitted = True
                 self._plan_latency.append(1000 * (emit - p.arrival))
             if self._last_emit is not None:
@@ -315,12 +326,11 @@ class LiveLoop:
         text = frame_json(frame)
         if self.on_frame is not None:
             self.on_frame(frame, text)
-        # frame time = the whole tick: source, stepper, bookkeeping, JSON, hand-off to clients
+        # frame time = the whole tick: source, frame function, bookkeeping, JSON, hand-off
         self._work.append(1000 * (time.perf_counter() - t_work))
         return frame
 
     def _stats_locked(self, now: float, sample) -> dict:
-        p = self.plan
         age = None if sample is None else now - sample.arrival
         s = {
             "frame_ms_p50": _pct(self._work, 50), "frame_ms_p99": _pct(self._work, 99),
@@ -329,10 +339,10 @@ class LiveLoop:
             "latency_ms_p50": _pct(self._latency, 50), "latency_ms_p99": _pct(self._latency, 99),
             "plan_latency_ms_p50": _pct(self._plan_latency, 50),
             "plan_ms_last": self._plan_ms[-1] if self._plan_ms else None,
-            "plan_age_frames": None if p is None else self.n - p.n0,
+            "plan_age_frames": self._plan_age,
             "actor_age_ms": None if age is None else 1000 * age,
             "actor_stale": age is None or age > self.cfg.stale_after,
-            "stepper": self.stepper.name, **self.counts,
+            "stepper": self.stepper_name, **self.counts,
             "source": dict(getattr(self.source, "stats", {})),
         }
         cal = getattr(self.source, "calibrator", None)
@@ -373,9 +383,7 @@ class LiveLoop:
                 with self._lock:
                     self.last_error = f"tick: {type(e).__name__}: {e}"
             i += 1
-            with self._lock:
-                due = self.n >= self.next_plan_at
-            if due:
+            if self.plan_due():
                 self._wake.set()
 
     # ---------------------------------------------------------------- lifecycle

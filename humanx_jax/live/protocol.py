@@ -19,6 +19,7 @@ Server -> client: ``hello`` (on connect), ``frame`` (30 Hz), ``error``, ``prompt
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 from dataclasses import dataclass
@@ -295,12 +296,12 @@ _LEGS = (1, 2, 4, 5, 7, 8, 10, 11)
 _LOWER_LEGS = (4, 5, 7, 8, 10, 11)
 
 
-_STAND = np.asarray(standing_pose((0.0, 0.0), 0.0), np.float64)  # once, at import
-
-
+@functools.cache
 def _standing() -> np.ndarray:
-    """skeleton.standing_pose at the origin facing +X. -> (22, 3) float64."""
-    return _STAND
+    """skeleton.standing_pose at the origin facing +X, computed once on first use (not at
+    import, which would start JAX's backend before ``serve`` can configure it). -> (22, 3)
+    float64."""
+    return np.asarray(standing_pose((0.0, 0.0), 0.0), np.float64)
 
 
 def _yaw_of(j: np.ndarray, ok: np.ndarray) -> float | None:

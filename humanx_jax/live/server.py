@@ -141,7 +141,7 @@ class LiveServer:
         hello = hello_message()
         cal = getattr(self.live.source, "calibrator", None)
         hello.update(client_id=c.id, prompt=self.live.prompt, source=self.source_name,
-                     accepts_actor=self.stream is not None, stepper=self.live.stepper.name,
+                     accepts_actor=self.stream is not None, stepper=self.live.stepper_name,
                      calibration=None if cal is None else cal.snapshot(full=True))
         await ws.send(json.dumps(hello))
         self.clients.add(c)
@@ -310,7 +310,9 @@ def make_source(actor: str | None, fps: float | None = None, calibration="off"):
 
 def cmd_serve(args):
     """``humanx serve``: load the planner, warm it up, serve until Ctrl-C."""
-    from humanx_jax.live.loop import LoopConfig
+    from humanx_jax.live.loop import LoopConfig, single_threaded_kernels
+
+    single_threaded_kernels()
     from humanx_jax.planner.checkpoint import load_online_planner
 
     host = args.host
@@ -323,12 +325,13 @@ def cmd_serve(args):
     source = make_source(args.actor, getattr(args, "fps", None), calibration)
     prompt = args.text if args.text is not None else getattr(source, "text", None)
     online, _ = load_online_planner(args.checkpoint, args.seed)
-    from humanx_jax.live.physics import stepper_for
+    from humanx_jax.live.physics import tracker_for
 
-    stepper = stepper_for(getattr(args, "physics", None), getattr(args, "tracker", None))
-    live = LiveLoop(online, source, stepper=stepper, prompt=prompt,
+    tracker = tracker_for(getattr(args, "physics", None), getattr(args, "tracker", None))
+    live = LiveLoop(online, source, tracker=tracker, prompt=prompt,
                     config=LoopConfig(replan_every=args.replan_every))
-    print("compiling the planner (once, ~10 s) ...", flush=True)
+    print("compiling the planner and the frame function (once, ~10 s; ~1 min with physics) ...",
+          flush=True)
     t0 = time.time()
     live.warm_up()
     print(f"ready in {time.time() - t0:.1f} s", flush=True)
