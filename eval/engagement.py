@@ -42,10 +42,11 @@ _WRISTS = (20, 21)
 
 
 def face_to_face_kinds() -> frozenset:
-    """synth.FACE_TO_FACE with the locomotion kinds' (registered in synth only once used)."""
-    from humanx_jax.data import synth, synth_locomotion
+    """The face-to-face kinds of both synthetic versions (``synth.FACE_TO_FACE`` holds the
+    locomotion kinds' too)."""
+    from humanx_jax.data import synth
 
-    return synth.FACE_TO_FACE | synth_locomotion.FACE_TO_FACE
+    return synth.FACE_TO_FACE
 
 
 def _heading_xy(j: np.ndarray) -> np.ndarray:

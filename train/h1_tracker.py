@@ -28,6 +28,7 @@ def _want(cfg) -> dict:
 
     tc = cfg.tracker
     return {"synthetic_clips": int(tc.synthetic_clips), "seed": int(cfg.data.synthetic_seed),
+            "synthetic_version": int(cfg.data.synthetic_version),
             "holdout": sorted(tc.cmu_holdout), "version": HT.LIB_VERSION}
 
 
@@ -60,7 +61,8 @@ def build_libraries(cfg):
     if cached is not None and (cached / KEY_FILE).exists():
         return _load(cached)
 
-    clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed)
+    clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
+                                   cfg.data.synthetic_version)
     syn_train = [c for c in clips if synth.split_of(c) == "train"]
     syn_val = [c for c in clips if synth.split_of(c) == "val"]
     cmu_train, cmu_held = load_bvh_split(tc.cmu_dir, tuple(tc.cmu_holdout)) if files else ([], [])

@@ -62,7 +62,8 @@ def build_libraries(cfg: Config, scale: float = 1.0):
     from humanx_jax.data import synth
 
     tc = cfg.tracker
-    clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed)
+    clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
+                                   cfg.data.synthetic_version)
     syn_train = [c for c in clips if synth.split_of(c) == "train"]
     syn_val = [c for c in clips if synth.split_of(c) == "val"]
     train = [ML.from_interactions(syn_train, scale)]
