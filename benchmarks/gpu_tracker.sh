@@ -10,6 +10,7 @@
 #   bash benchmarks/gpu_tracker.sh sweep [humanx eval flags]   # the timed issue-5 sweep (test split)
 #   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
 #   bash benchmarks/gpu_tracker.sh campaign RUN [flags]        # chunks of `humanx train campaign`
+#     (stopped after $CAMPAIGN_TIMEOUT s, default 590, so that its files still come back)
 # Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
 # run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar
@@ -60,7 +61,7 @@ case $mode in
     true ;;
   campaign)   # campaign RUN [humanx train campaign flags]: one call = --chunks chunks
     RUN=$1; shift
-    timeout 590 python3 -m humanx_jax.cli train campaign --out "runs/$RUN" "${CMUSET[@]}" "$@" \
+    timeout "${CAMPAIGN_TIMEOUT:-590}" python3 -m humanx_jax.cli train campaign --out "runs/$RUN" "${CMUSET[@]}" "$@" \
       2>&1 | tr '\r' '\n' | grep --line-buffered -v warp \
       | awk '(NR%20==0 || !/step\/s/) {print; fflush()}' > "/tmp/campaign_$(basename $RUN).log"
     tail -30 "/tmp/campaign_$(basename $RUN).log"
