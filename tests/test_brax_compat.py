@@ -110,10 +110,19 @@ def _run_ppo(**overrides):
     return make_policy, params, rewards
 
 
-def test_ppo_reward_rises_on_point_mass():
+def test_ppo_reward_rises_on_point_mass(monkeypatch):
+    from brax.training import acting
+
+    evaluators = []
+    init = acting.Evaluator.__init__
+    monkeypatch.setattr(acting.Evaluator, "__init__",
+                        lambda self, *a, **k: (evaluators.append(self), init(self, *a, **k))[1])
     with brax_compat.ppo_optimizer_state() as opt:
         make_policy, params, rewards = _run_ppo()
     assert not opt.restored
+    # the evaluation compiled once for its 4 calls (the first call's inputs used to differ from
+    # the later ones in sharding and weak types: a second compile in every training run)
+    assert len(evaluators) == 1 and evaluators[0]._generate_eval_unroll._cache_size() == 1
     # Adam's counter = the number of updates: 3 epochs x ceil(12000 / (3 * 640)) training steps
     # x (4 minibatches x 2 updates per batch)
     assert int(opt.latest()[0]) == 3 * 7 * 8

@@ -117,7 +117,41 @@ def apply() -> list[str]:
         if not _has(name):
             setattr(jax, name, fn)
             installed.append(name)
+    from brax.training import acting
+
+    if not getattr(acting.Evaluator.run_evaluation, "_humanx_one_device", False):
+        acting.Evaluator.run_evaluation = _evaluate_on_one_device(acting.Evaluator.run_evaluation)
+        installed.append("acting.Evaluator.run_evaluation")
     return installed
+
+
+def _evaluate_on_one_device(run_evaluation):
+    """Brax's ``Evaluator.run_evaluation`` with its inputs on one device, committed.
+
+    Why: the evaluator's first state comes from a plain ``jit(reset)`` (one device) while the
+    policy parameters are shard 0 of the pmapped training state (a one-device ``NamedSharding``
+    on the pmap's mesh; at the first evaluation, before any epoch, with some leaves still weak-
+    typed); the evaluation's output state, the next evaluation's input, takes the parameters'
+    sharding, and jit keys its cache on input shardings and weak types -- so every training run
+    compiled its evaluation twice (16 s at XLA optimisation level 0 for the H1 tracker on the
+    CPU). Both placed on the evaluator's device as ``SingleDeviceSharding``, the parameters'
+    weak types dropped (as brax's ``_strip_weak_type`` does before each epoch): every call
+    alike, one compile."""
+    import functools
+
+    from jax.sharding import SingleDeviceSharding
+
+    @functools.wraps(run_evaluation)
+    def wrapped(self, policy_params, *args, **kwargs):
+        dev = SingleDeviceSharding(next(iter(
+            jax.tree_util.tree_leaves(self._eval_state_to_donate)[0].devices())))
+        self._eval_state_to_donate = jax.device_put(self._eval_state_to_donate, dev)
+        params = jax.tree_util.tree_map(lambda x: jax.device_put(jnp.astype(x, x.dtype), dev),
+                                        policy_params)
+        return run_evaluation(self, params, *args, **kwargs)
+
+    wrapped._humanx_one_device = True
+    return wrapped
 
 
 class PPOOptimizerState:
