@@ -50,7 +50,7 @@ from humanx_jax.motion import Interaction, Motion, MotionFormatError
 
 from envs import humanoid as H
 
-FPS = 30.0
+FPS = S.FPS
 ABSENT_DISTANCE = 100.0   # m: where an absent actor stands (along +X from the origin)
 LIB_VERSION = 4           # bump when a builder's output changes (cached libraries are keyed on it)
 MIN_CLIP_FRAMES = 2       # a clip needs a frame to start on and one to track

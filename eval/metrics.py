@@ -31,7 +31,7 @@ import numpy as np
 from scipy import stats as _scipy_stats
 
 from humanx_jax.data.ops import foot_skating
-from humanx_jax.skeleton import FOOT_JOINTS, JOINT_INDEX, NUM_JOINTS, PARENTS
+from humanx_jax.skeleton import FOOT_JOINTS, FPS, JOINT_INDEX, NUM_JOINTS, PARENTS
 
 MM = 1000.0   # metres -> millimetres
 
@@ -213,7 +213,7 @@ def floating(joints, tol: float = 0.005, floor: float = 0.0):
     return jnp.mean(jnp.maximum(z - floor - tol, 0.0), axis=-1) * MM
 
 
-def skating(joints, fps: float = 30.0, height=(0.12, 0.06), speed: float = 0.5):
+def skating(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
     """Foot skating: mean horizontal slide per (frame, foot joint) in contact, in millimetres.
 
     joints: (..., T, 22, 3), T >= 2. The definition is :func:`humanx_jax.data.ops.foot_skating`

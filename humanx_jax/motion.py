@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from humanx_jax.skeleton import NUM_JOINTS
+from humanx_jax.skeleton import FPS, NUM_JOINTS
 
 
 class MotionFormatError(ValueError):
@@ -33,7 +33,7 @@ class MotionFormatError(ValueError):
 @dataclasses.dataclass
 class Motion:
     joints: np.ndarray  # (T, 22, 3) float32
-    fps: float = 30.0
+    fps: float = FPS
     rotations: np.ndarray | None = None  # (T, 22, 4) float32 local quaternions
     scale: float = 1.0
     text: tuple[str, ...] = ()

@@ -29,7 +29,7 @@ import numpy as np
 
 from humanx_jax import rotations as R
 from humanx_jax.motion import Motion, MotionFormatError
-from humanx_jax.skeleton import FOOT_JOINTS, standing_height
+from humanx_jax.skeleton import FOOT_JOINTS, FPS, standing_height
 
 # Rotation taking a Y-up frame into the project's Z-up frame: +90 degrees about +X,
 # (x, y, z) -> (x, -z, y). As a quaternion (w, x, y, z):
@@ -46,7 +46,7 @@ def _xp(x):
 # Contacts and skating (jit-compatible)
 # ----------------------------------------------------------------------------------------------
 
-def foot_contacts(joints, fps: float = 30.0, height=(0.12, 0.06), speed: float = 0.5):
+def foot_contacts(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
     """Binary foot contact labels from positions.
 
     joints: (..., T, 22, 3) world positions, Z up, floor at z=0.
@@ -63,7 +63,7 @@ def foot_contacts(joints, fps: float = 30.0, height=(0.12, 0.06), speed: float =
     return ((j[..., 2] < thr) & (spd < speed)).astype(jnp.float32)
 
 
-def foot_skating(joints, fps: float = 30.0, height=(0.12, 0.06), speed: float = 0.5):
+def foot_skating(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
     """Foot skating: mean horizontal slide of a foot joint per contact frame, in metres.
 
     joints: (..., T, 22, 3) world positions, Z up, floor at z=0, T >= 2.

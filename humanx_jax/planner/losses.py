@@ -26,10 +26,9 @@ import jax.numpy as jnp
 from humanx_jax import representation as rep
 from humanx_jax import rotations as R
 from humanx_jax.config import LossConfig, RepresentationConfig
-from humanx_jax.skeleton import CONTACT_JOINTS, FOOT_JOINTS, NUM_JOINTS
+from humanx_jax.skeleton import CONTACT_JOINTS, FOOT_JOINTS, FPS, NUM_JOINTS
 
 L = rep.LAYOUT
-FPS = 30.0
 
 
 def _joints(z, sl):
