@@ -1,13 +1,9 @@
 """envs/motion_lib.py and envs/tracking.py: motion library look-ups, reward pieces against hand
 computations, and the real MJX tracking env (one env compiled once per module, XLA CPU opt
-level 0), plus a real brax PPO run in a subprocess."""
+level 0). Brax PPO on this env: tests/test_train_tracker.py::test_train_chunks_and_resume."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-import textwrap
 from pathlib import Path
 
 import jax
@@ -22,7 +18,6 @@ from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
 from humanx_jax.motion import Interaction, Motion, MotionFormatError
 
-REPO = Path(__file__).resolve().parents[1]
 OPT0 = {"xla_backend_optimization_level": "0"}
 
 
@@ -636,42 +631,3 @@ def test_zero_action_standing_stays_alive_30_steps(env, lib):
     # the episode ends at the clip's last frame
     s = reset_to(jax.random.PRNGKey(0), jnp.int32(0), jnp.int32(88))
     assert float(step(s, jnp.zeros(63)).done) == 1.0
-
-
-def test_brax_ppo_runs_on_the_tracking_env():
-    """A real brax PPO run (a few hundred env steps, tiny nets) in a fresh process with XLA's
-    CPU optimisation level 0 (halves the compile time)."""
-    code = textwrap.dedent("""
-        import functools, time
-        import numpy as np
-        from train import brax_compat
-        brax_compat.apply()
-        from brax.training.agents.ppo import networks as ppo_networks
-        from brax.training.agents.ppo import train as ppo
-        from envs import motion_lib as ML, tracking as T
-        from tests.test_tracking import _standing_pair, _walking_motion
-        lib = ML.concatenate([ML.from_interactions([_standing_pair()]),
-                              ML.from_motions([_walking_motion()])])
-        env = T.TrackingEnv(lib, T.EnvConfig(episode_length=20, reset_kinematics=False))
-        got = []
-        t0 = time.time()
-        net = functools.partial(ppo_networks.make_ppo_networks,
-                                policy_hidden_layer_sizes=(16,), value_hidden_layer_sizes=(16,))
-        make_policy, params, metrics = ppo.train(
-            environment=env, num_timesteps=320, num_evals=1, episode_length=20, num_envs=8,
-            batch_size=8, num_minibatches=1, unroll_length=10, num_updates_per_batch=1,
-            learning_rate=1e-3, normalize_observations=True, run_evals=False, seed=0,
-            use_pmap_on_reset=False,
-            network_factory=net, progress_fn=lambda s, m: got.append((s, dict(m))))
-        steps = got[-1][0]
-        assert steps >= 320, got
-        vals = [float(v) for v in got[-1][1].values() if np.ndim(v) == 0]
-        assert vals and all(np.isfinite(vals)), got
-        print("OK", steps, round(time.time() - t0, 1), sorted(got[-1][1])[:6])
-    """)
-    envv = dict(os.environ, XLA_FLAGS="--xla_backend_optimization_level=0", JAX_PLATFORMS="cpu",
-                PYTHONPATH=str(REPO))
-    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=envv, capture_output=True,
-                         text=True, timeout=400)
-    assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
-    assert "OK" in res.stdout, res.stdout[-2000:]

@@ -18,7 +18,8 @@ REPO = Path(__file__).resolve().parent.parent
 
 @pytest.mark.timeout(1600)
 def test_train_chunks_and_resume(tmp_path):
-    """Real Brax PPO on the real MJX tracking env, one process: a time-limited first chunk stops
+    """Real Brax PPO on the real MJX tracking env (two-person clips and a single-person one),
+    one process: a time-limited first chunk stops
     after its first epoch with a checkpoint, a second run without --resume is refused, --resume
     finishes the run (steps continue, metrics append, Adam's state carries over), the checkpoint
     loads as a tracker.
@@ -34,6 +35,13 @@ def test_train_chunks_and_resume(tmp_path):
         over = ["tracker.total_steps=960", "tracker.epoch_steps=320"]
         cfg = load_config("tiny", over)
         libs = build_libraries(cfg)
+        # plus a single-person clip (absent actor) in the training library: PPO trains on both
+        # kinds of clip (this was tests/test_tracking.py::test_brax_ppo_runs_on_the_tracking_env's
+        # job, a second PPO compile of the same env in its own process)
+        from envs import motion_lib as ML
+        from tests.test_tracking import _walking_motion
+        libs = (ML.concatenate([libs[0], ML.from_motions([_walking_motion()])]),) + tuple(libs[1:])
+        assert not bool(libs[0].present[-1]) and bool(libs[0].present[0])
         out = Path({str(tmp_path)!r}) / "run"
         s1 = train_tracker(cfg, out, max_seconds=1.0, progress=False, libraries=libs)
         assert s1["stopped_by_time"] and s1["env_steps"] == 320, s1
