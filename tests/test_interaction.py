@@ -211,7 +211,8 @@ def test_kinematic_mode_reproduces_online_planner():
     from tests.planner_utils import fk_motion
 
     planner, pp, stats = tiny_planner(history=4, future=8, perturb=0.01)
-    system = I.InteractionSystem(planner, None, replan_every=planner.k, use_physics=False)
+    system = I.InteractionSystem(planner, None, replan_every=planner.k, use_physics=False,
+                                 compiler_options=OPT0)
     actor = fk_motion(30, 3, offset=(1.0, 0.2), yaw0=np.pi)
     emb = np.zeros(system.text_dim, np.float32)
     got = system.run(system.params(pp, stats), actor, emb, 0.0, jax.random.PRNGKey(5))
