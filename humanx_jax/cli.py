@@ -84,6 +84,10 @@ def _add_bench(sub):
     p.add_argument("--text", default=None)
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--replan-every", type=int, default=DEFAULT_REPLAN_EVERY)
+    p.add_argument("--physics", action="store_true",
+                   help="the simulated reactor (the tracker + MJX; default: the kinematic plan)")
+    p.add_argument("--tracker", default=None, help="with --physics: tracker checkpoint "
+                   "(default: the shipped one)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.bench.serve:bench_serve"))
 

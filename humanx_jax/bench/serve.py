@@ -36,8 +36,11 @@ def _pct(v, q):
 
 
 def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpoint=None,
-              replan_every: int = DEFAULT_REPLAN_EVERY, seed: int = 0, log=print) -> dict:
-    """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping). -> figures."""
+              replan_every: int = DEFAULT_REPLAN_EVERY, seed: int = 0, log=print,
+              tracker=None) -> dict:
+    """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping); ``tracker``: a
+    ``live.physics.LiveTracker`` for the simulated reactor (None: the kinematic plan).
+    -> figures."""
     from websockets.sync.client import connect
 
     from humanx_jax.live.loop import LiveLoop, LoopConfig, single_threaded_kernels
@@ -48,7 +51,7 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
     single = single_threaded_kernels()   # as `humanx serve` does (before any JAX computation)
     joints = np.asarray(joints, np.float32)
     online, _ = load_online_planner(checkpoint, seed)
-    live = LiveLoop(online, StreamSource(), prompt=prompt,
+    live = LiveLoop(online, StreamSource(), tracker=tracker, prompt=prompt,
                     config=LoopConfig(replan_every=replan_every))
     log("compiling the planner ...")
     live.warm_up()
@@ -137,7 +140,7 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
         "rss_mb_start": rss[0][1], "rss_mb_end": rss[-1][1],
         "rss_mb_max": max(r for _, r in rss),
         "rss_mb_second_half_range": (max(half) - min(half)) if half else float("nan"),
-        "single_threaded_kernels": single,
+        "single_threaded_kernels": single, "stepper": live.stepper_name,
     }
 
 
@@ -152,9 +155,14 @@ def bench_serve(args):
     prompt = args.text if getattr(args, "text", None) is not None else src.text
     print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}",
           flush=True)
+    tracker = None
+    if getattr(args, "physics", False):
+        from humanx_jax.live.physics import tracker_for
+
+        tracker = tracker_for(True, getattr(args, "tracker", None))
     res = run_bench(src.joints, args.seconds, prompt, getattr(args, "checkpoint", None),
                     getattr(args, "replan_every", DEFAULT_REPLAN_EVERY),
-                    log=lambda *a: print(*a, flush=True))
+                    log=lambda *a: print(*a, flush=True), tracker=tracker)
     if getattr(args, "json", False):
         print(json.dumps(res))
         return 0
