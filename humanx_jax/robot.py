@@ -32,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from humanx_jax.skeleton import FPS
+
 ROBOTS = ("h1",)
 KINEMATIC_NOTE = "kinematic robot, no H1 tracker shipped"
 MIN_FRAMES = 2            # envs.motion_lib.MIN_CLIP_FRAMES: a frame to start on, one to track
@@ -262,7 +264,7 @@ def save_robot_npz(path, out: dict, reactor_plan, actor_input, text: str | None 
     from humanx_jax.motion import atomic_write
 
     arrays = dict(robot=np.array("h1"), mode=np.array(out["mode"]), note=np.array(out["note"]),
-                  fps=np.float32(30.0), robot_qpos=out["qpos"], robot_keypoints=out["keypoints"],
+                  fps=np.float32(FPS), robot_qpos=out["qpos"], robot_keypoints=out["keypoints"],
                   keypoint_names=np.array(RT.KEYPOINT_NAMES),
                   hinge_names=np.array(h1.JOINT_NAMES), reference_qpos=out["reference_qpos"],
                   reference_keypoints=out["reference_keypoints"],
