@@ -181,9 +181,8 @@ def main(argv=None) -> int:
     tracker = load_tracker(args.tracker or shipped)
     cfg = load_config("default")
     scale = float(tracker.env_config.get("scale", 1.0))
-    clips = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed,
-                                   cfg.data.synthetic_version)
-    test = [c for c in clips if synth.split_of(c) == "test"][:args.clips]
+    test = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed,
+                                  cfg.data.synthetic_version, splits=("test",), limit=args.clips)
     libs = {} if args.no_test else {"synthetic_test": ML.from_interactions(test, scale)}
     if args.standing:
         libs["standing"] = standing_library(args.frames, scale)

@@ -130,8 +130,8 @@ def load_test_split(n_clips: int = 2400, data_seed: int = 0, frames: int = 120,
     (N, T, 22, 3) the ground truth, texts (N strings, "" for none), names)."""
     from humanx_jax.data import synth
 
-    clips = [c for c in synth.generate_dataset(n_clips, data_seed)
-             if synth.split_of(c) == "test" and c.num_frames >= frames]
+    clips = [c for c in synth.generate_dataset(n_clips, data_seed, splits=("test",))
+             if c.num_frames >= frames]
     if max_clips:
         clips = clips[:max_clips]
     if not clips:
@@ -164,14 +164,15 @@ def summarise(rows: list[dict]) -> dict:
 
 def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int,
                 iv_every: int, gt_cd: dict, react_fn=None, progress: bool = True,
-                desc: str = "eval seeds", keep: int = 0) -> dict:
+                desc: str = "eval seeds", keep: int = 0, latency_repeats: int = 20) -> dict:
     """Every metric of one model over ``seeds`` planner seeds.
 
     test: :func:`load_test_split`'s dict; text: (N, E) embeddings; has_text: (N,) 1/0 (all 0: the
     unconstrained setting); ev: the Evaluator; gt_cd: :func:`cross_distance_reference`.
     react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window[, extra metrics
     dict])`` replacing the kinematic ``batched_react`` (physics rows). ``keep``: how many
-    interactions of seed 0 to return (for videos). Returns dict(metrics {key: {"mean", "ci95"}}
+    interactions of seed 0 to return (for videos); latency_repeats: timed batch-1 windows
+    (the median is reported). Returns dict(metrics {key: {"mean", "ci95"}}
     including the window latency at batch 1 and at batch N (ms), per_seed list, samples (keep,
     T, 22, 3)).
     """
@@ -195,7 +196,7 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
         per_seed.append({**_metrics(ev, reactor, gt, actor, texts, gt_cd, iv_every, s),
                          **(extra[0] if extra else {})})
     metrics = summarise(per_seed)
-    single = _latency_batch1(model, params, stats, actor, text, has_text)
+    single = _latency_batch1(model, params, stats, actor, text, has_text, latency_repeats)
     metrics["window_latency_ms_batch1"] = {"mean": single * 1000, "ci95": 0.0}
     metrics[f"window_latency_ms_batch{len(actor)}"] = {"mean": float(np.median(lat)) * 1000,
                                                         "ci95": 0.0}

@@ -84,6 +84,7 @@ class EvalSpec:
     iv_every: int = 10                 # interpenetration volume on every N-th frame
     max_clips: int = 0                 # 0: the whole test split
     evaluator: str = ""                # evaluator checkpoint ("": the shipped one)
+    latency_repeats: int = 20          # timed windows of the batch-1 latency (their median)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -535,7 +536,7 @@ def _evaluate_row(spec: TableSpec, row: RowSpec, cfg: Config, mdir: Path, sig: s
     r = sweep.sweep_model(model, params, stats, test, text, has_row, inputs.ev,
                           ev_spec.seeds, ev_spec.iv_every, inputs.gt_cd,
                           react_fn=react_fn, progress=progress, desc=row.name,
-                          keep=spec.videos)
+                          keep=spec.videos, latency_repeats=ev_spec.latency_repeats)
     res = {"signature": sig, "metrics": r["metrics"], "per_seed": r["per_seed"],
            "seconds": time.time() - t0, "device": device}
     np.savez(rows_dir / f"{slug(row.name)}_samples.npz", reactor=r["samples"])

@@ -148,9 +148,8 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
     from train.tracker import cmu_libraries
 
     tc = cfg.tracker
-    clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
-                                   cfg.data.synthetic_version)
-    test = [c for c in clips if synth.split_of(c) == "test"][:test_clips]
+    test = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
+                                  cfg.data.synthetic_version, splits=("test",), limit=test_clips)
     out = {}
     _, held = cmu_libraries(tc.cmu_dir, tuple(tc.cmu_holdout), scale, Path(cfg.data.cache_dir))
     if held is not None:

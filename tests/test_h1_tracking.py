@@ -172,8 +172,10 @@ def test_config_rejects_smpl_only_settings(lib):
 @pytest.mark.timeout(900)
 def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
     """Real Brax PPO on the H1 env (tiny config, tracker.robot=h1, 320 env steps: one epoch):
-    a checkpoint of the robot's sizes that loads as a tracker and acts."""
+    a checkpoint of the robot's sizes that loads as a tracker and acts, and the training-episode
+    rows (``log_training_metrics``, Brax's host callback) every half epoch."""
     code = textwrap.dedent(f"""
+        import json
         import numpy as np
         from humanx_jax.config import load_config, to_dict
         from humanx_jax import policy as P
@@ -190,10 +192,14 @@ def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
         assert t.meta["libraries"]["robot"] == "h1"
         a = np.asarray(t.act(t.params, np.zeros((2, 578), np.float32)))
         assert a.shape == (2, 19) and np.all(np.isfinite(a)), a
+        every = [json.loads(x) for x in open({str(tmp_path / 'run' / 'metrics.jsonl')!r})]
+        train = [r for r in every if "episode/length" in r]
+        assert sorted(r["env_steps"] for r in train) == [160, 320], train
+        assert all(1.0 <= r["episode/length"] <= r["episode_length_cap"] for r in train), train
         print("OK", s.get("eval/episode_reward"))
     """)
-    xla = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), XLA_FLAGS=xla)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
+               XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"])   # quicker compiles
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
                          text=True, timeout=880)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]

@@ -124,12 +124,11 @@ def _scenario(work: Path) -> dict:
 
 @pytest.mark.slow
 def test_data_parallel_matches_single_device_and_resumes_across_device_counts(tmp_path):
-    # Lower XLA CPU backend optimisation: the same programs compile ~3x faster (both device
-    # counts use the same flags, so the comparison is unaffected).
+    # Quicker compiles (tests/conftest.py) plus the device count; both device counts use the
+    # same flags, so the comparison is unaffected.
     env = dict(os.environ, JAX_PLATFORMS="cpu",
-               XLA_FLAGS=f"--xla_force_host_platform_device_count={N_DEV} "
-                         "--xla_backend_optimization_level=0 "
-                         "--xla_llvm_disable_expensive_passes=true",
+               XLA_FLAGS=f"{os.environ['HUMANX_TEST_XLA_FLAGS_OPT0']} "
+                         f"--xla_force_host_platform_device_count={N_DEV}",
                PYTHONPATH=os.pathsep.join([str(REPO), os.environ.get("PYTHONPATH", "")]))
     proc = subprocess.run([sys.executable, __file__, str(tmp_path)], cwd=REPO, env=env,
                           capture_output=True, text=True, timeout=600)

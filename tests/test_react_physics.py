@@ -87,7 +87,7 @@ def test_react_physics_cli_writes_npz_metrics_and_mujoco_video(ckpts, tmp_path):
     from humanx_jax.motion import load_npz
 
     out, video = tmp_path / "react.npz", tmp_path / "react.mp4"
-    env = dict(os.environ, XLA_FLAGS="--xla_backend_optimization_level=0", JAX_PLATFORMS="cpu",
+    env = dict(os.environ, XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"], JAX_PLATFORMS="cpu",
                PYTHONPATH=str(REPO), MUJOCO_GL="egl")
     cmd = [sys.executable, "-m", "humanx_jax.cli", "react", "--actor", str(ckpts / "actor.npz"),
            "--out", str(out), "--checkpoint", str(ckpts / "planner"), "--tracker",

@@ -28,8 +28,8 @@ def test_shipped_tracker_is_the_default_and_tracks(shipped):
     tracker = load_tracker(shipped)
     assert tracker.meta["kind"] == "tracker" and tracker.meta["env_steps"] > 1_000_000
     cfg = load_config("default", [])
-    clips = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed)
-    test = [c for c in clips if synth.split_of(c) == "test"][:4]
+    test = synth.generate_dataset(cfg.tracker.synthetic_clips, cfg.data.synthetic_seed,
+                                  splits=("test",), limit=4)
     # the four test clips and a still standing pose, one compiled rollout
     lib = ML.concatenate([ML.from_interactions(test), ML.from_motions([ML.standing_motion(90)])])
     roll = track_clips(tracker, lib, max_frames=90)

@@ -70,6 +70,23 @@ def test_deterministic_and_seed_dependent():
     assert [x.name for x in d3] != [x.name for x in d1]
 
 
+def test_dataset_of_one_split_is_that_split_of_the_whole_set():
+    """generate_dataset(..., splits=, limit=) generates only the kept clips, and they are the
+    whole set's clips of those splits (names, joints and texts), in order."""
+    whole = synth.generate_dataset(40, seed=5)
+    test = [c for c in whole if synth.split_of(c) == "test"]
+    rest = [c for c in whole if synth.split_of(c) != "test"]
+    assert test and rest
+    for got, want in ((synth.generate_dataset(40, 5, splits=("test",)), test),
+                      (synth.generate_dataset(40, 5, splits=("train", "val")), rest),
+                      (synth.generate_dataset(40, 5, splits=("train", "val"), limit=2), rest[:2])):
+        assert [c.name for c in got] == [c.name for c in want]
+        for x, y in zip(got, want):
+            np.testing.assert_array_equal(x.reactor.joints, y.reactor.joints)
+            np.testing.assert_array_equal(x.actor.joints, y.actor.joints)
+            assert x.text == y.text
+
+
 def test_rotations_reproduce_joints(clips):
     """Local rotations + scaled rest offsets through skeleton.forward_kinematics = joints,
     for right-handed and mirrored (left-handed) clips."""

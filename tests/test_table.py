@@ -185,8 +185,8 @@ EXPECTED = ("fid", "mm_dist", "r_precision_top1", "r_precision_top2", "r_precisi
 @pytest.mark.slow
 def test_tiny_table_end_to_end_resume_and_report(tmp_path):
     out, cache = tmp_path / "table", tmp_path / "cache"
-    # Quicker XLA compiles on the CPU (the tiny table is compile-bound).
-    env = dict(os.environ, XLA_FLAGS="--xla_backend_optimization_level=0", PYTHONPATH=str(REPO))
+    # Quicker XLA compiles on the CPU (the tiny table is compile-bound; tests/conftest.py).
+    env = dict(os.environ, XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"], PYTHONPATH=str(REPO))
     cmd = [sys.executable, "-m", "humanx_jax.cli", "eval", "table", "--config", str(TINY),
            "--out", str(out), "--quiet", "--set", f"data.cache_dir={cache}"]
     # Out of time at once: the ground truth is evaluated, every row is left pending.

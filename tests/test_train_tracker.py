@@ -32,7 +32,11 @@ def test_train_chunks_and_resume(tmp_path):
         from humanx_jax import checkpoint as ckpt
         from humanx_jax.policy import load_tracker
         from train.tracker import build_libraries, train_tracker
-        over = ["tracker.total_steps=960", "tracker.epoch_steps=320"]
+        # no training-episode rows here (tests/test_h1_tracking.py checks them): Brax logs them
+        # through a host callback, and an executable with one never enters JAX's persistent
+        # cache, so the resumed chunk would compile its training epoch again (~30 s)
+        over = ["tracker.total_steps=960", "tracker.epoch_steps=320",
+                "tracker.log_training_metrics=false"]
         cfg = load_config("tiny", over)
         libs = build_libraries(cfg)
         # plus a single-person clip (absent actor) in the training library: PPO trains on both
@@ -69,10 +73,7 @@ def test_train_chunks_and_resume(tmp_path):
         rows = [r for r in every if "eval/episode_reward" in r]          # held-out evaluations
         steps = [r["env_steps"] for r in rows]
         assert steps == [0, 320, 320, 640, 960], steps
-        # training-episode rows (log_training_metrics) every quarter epoch
-        train = [r for r in every if "episode/length" in r]
-        assert sorted(r["env_steps"] for r in train) == [160, 320, 480, 640, 800, 960], train
-        assert all(1.0 <= r["episode/length"] <= r["episode_length_cap"] for r in train), train
+        assert not [r for r in every if "episode/length" in r]       # log_training_metrics off
         rewards = [r["eval/episode_reward"] for r in rows]
         assert all(r == r and r > 0 for r in rewards), rewards
         assert all(0.0 <= r["eval/success"] <= 1.0 for r in rows)
@@ -84,11 +85,10 @@ def test_train_chunks_and_resume(tmp_path):
         print("OK")
     """)
     # JAX's persistent compilation cache: the resumed chunk's graphs equal the first chunk's,
-    # so the second train call loads them instead of compiling again. XLA's backend
-    # optimisation level 0 (as the interaction tests' OPT0): this test checks the chunking, not
-    # speed, and the PPO compile is most of its time (294 -> 233 s in one run on the 2-core CPU).
-    xla = f"{os.environ.get('XLA_FLAGS', '')} --xla_backend_optimization_level=0".strip()
-    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO), XLA_FLAGS=xla,
+    # so the second train call loads them instead of compiling again (177 -> 145 s alone with
+    # the training-episode rows off, benchmarks/NOTES.md "Test suite time (session 19)").
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
+               XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"],
                JAX_COMPILATION_CACHE_DIR=str(tmp_path / "jax_cache"),
                JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0")
     res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,

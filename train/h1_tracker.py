@@ -62,7 +62,7 @@ def build_libraries(cfg):
         return _load(cached)
 
     clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
-                                   cfg.data.synthetic_version)
+                                   cfg.data.synthetic_version, splits=("train", "val"))
     syn_train = [c for c in clips if synth.split_of(c) == "train"]
     syn_val = [c for c in clips if synth.split_of(c) == "val"]
     cmu_train, cmu_held = load_bvh_split(tc.cmu_dir, tuple(tc.cmu_holdout)) if files else ([], [])

@@ -63,7 +63,7 @@ def build_libraries(cfg: Config, scale: float = 1.0):
 
     tc = cfg.tracker
     clips = synth.generate_dataset(tc.synthetic_clips, cfg.data.synthetic_seed,
-                                   cfg.data.synthetic_version)
+                                   cfg.data.synthetic_version, splits=("train", "val"))
     syn_train = [c for c in clips if synth.split_of(c) == "train"]
     syn_val = [c for c in clips if synth.split_of(c) == "val"]
     train = [ML.from_interactions(syn_train, scale)]

@@ -13,8 +13,9 @@ eval:
   n_clips: 280        # its first 32 test clips
   frames: 80
   seeds: 2
-  iv_every: 40
+  iv_every: 80         # one frame per clip
   max_clips: 32        # R-precision needs batches of 32; Diversity (200 pairs) is left out
+  latency_repeats: 3
 videos: 1
 ours: ours
 out_dir: runs/table_tiny

@@ -259,16 +259,24 @@ def generate_clip(kind: str, seed: int, version: int = 1) -> Interaction:
     return generate_clip_info(kind, seed, version)[0]
 
 
-def generate_dataset(n: int, seed: int = 0, version: int = 1) -> list[Interaction]:
+def generate_dataset(n: int, seed: int = 0, version: int = 1, splits=None,
+                     limit: int | None = None) -> list[Interaction]:
     """``n`` clips; clip i has kind ``KINDS[i % len(KINDS)]`` and seed ``clip_seed(seed, i)``,
     and is named ``"<i:05d>-<kind>-<clip seed>"`` (see :func:`kind_of`, :func:`split_of`).
     version 2 (config ``data.synthetic_version``): kinds from ``synth_locomotion.kind_cycle()``
-    made in its lively style; version 1 (the default) is the first set, unchanged."""
+    made in its lively style; version 1 (the default) is the first set, unchanged.
+    splits: e.g. ``("test",)``: only the clips of those splits, the others not generated at all
+    (a clip's split follows from its seed alone, so the kept clips are the ones the whole set
+    holds); limit: stop after that many kept clips."""
     out = []
     kinds = dataset_kinds(version)
     for i in range(int(n)):
+        if limit is not None and len(out) >= limit:
+            break
         kind = kinds[i % len(kinds)]
         cs = clip_seed(seed, i)
+        if splits is not None and split_of(cs) not in splits:
+            continue
         clip = generate_clip(kind, cs, version)
         clip.name = f"{i:05d}-{kind}-{cs}"
         clip.actor.name = clip.reactor.name = clip.name
