@@ -38,7 +38,11 @@ is jit-compiled, vmap-able over clips, and written with ``lax`` control flow onl
 4. **Time.** ``lax.scan`` over frames: each frame starts from the previous frame's solution
    (``config.iters`` iterations; the first frame ``config.iters_first`` from the standing pose
    turned to the person's heading), and a temporal term ``config.smooth * (x - x_prev)`` in the
-   least squares smooths the solution causally (it works online, frame by frame).
+   least squares smooths the solution causally. The per-frame pieces are functions of their own
+   (:func:`first_solve`, :func:`next_solve`), so the same solve works online, frame by frame
+   (:func:`online_start`, :func:`online_step`: the live server's robot), with the scene's
+   scaling (:class:`Scaling`) fixed at the stream's first frame and the person's proportions
+   measured on each frame (:func:`online_scaling`) instead of taken from the whole clip.
 
 Use :func:`check_joints` (host side) before :func:`retarget` to reject clips that cannot be
 retargeted (NaN/inf frames, wrong shapes, a degenerate height); inside jit a NaN input gives NaN
@@ -446,40 +450,76 @@ def robot_segment_lengths(kin: Kinematics) -> np.ndarray:
                   + np.linalg.norm(p[_MIRROR_KP[b]] - p[_MIRROR_KP[a]], axis=-1))
 
 
-def targets(joints, scale, center, kin: Kinematics | None = None, scaling: str = "bones"):
-    """The scaled person the robot is fitted to (every joint, though 13 are keypoints).
+class Scaling(NamedTuple):
+    """How the person is put at the robot's size: a clip's own (:func:`scaling_of`), or a live
+    frame's (:func:`online_scaling`). Leading batch axes of a vmap in front."""
+    bone: jax.Array       # (22,) factor of each joint's bone (parent -> joint)
+    root: jax.Array       # (3,) factor of the pelvis path about ``center`` per axis (x, y: the
+    #                       scene factor; z: the pelvis height; all equal but for a live frame)
+    center: jax.Array     # (2,) ground point the scaling keeps fixed
+    lift: jax.Array       # () m added to every z (the standing ankle to the robot's ankle height)
+    toe_floor: jax.Array  # () m planted height of the scaled toes (:func:`contact_weights`)
 
-    ``scaling="height"``: ``scale * (joints - center) + center``, one factor for everything.
+
+def scaling_of(joints, scale, center, kin: Kinematics | None = None,
+               scaling: str = "bones") -> Scaling:
+    """The scaling of :func:`targets` from a clip's statistics.
+
+    ``scaling="height"``: every bone and the pelvis path by ``scale`` (= ``scale * (joints -
+    center) + center``), one factor for everything.
     ``scaling="bones"``: the pelvis path scaled by the robot/person leg-length ratio about
     ``center`` (a shorter leg takes shorter steps, the pelvis lower), every bone of the tree
-    then the person's bone vector times the robot/person ratio of its segment (``SEGMENTS``:
-    pelvis-hip, thigh, shank, trunk to the shoulder, upper arm, forearm; the toes ``scale``): the
-    person's directions at the robot's proportions.
-    Either way the result is lifted so the person's standing ankle height (10th percentile of
-    the ankle heights over the clip) is the robot's ankle height over its flat sole.
-    joints: (T, 22, 3); scale: () height scale; center: (2,) ground point -> (T, 22, 3).
+    the person's bone vector times the robot/person ratio of its segment (``SEGMENTS``:
+    pelvis-hip, thigh, shank, trunk to the shoulder, upper arm, forearm, median lengths over the
+    clip; the toes ``scale``): the person's directions at the robot's proportions.
+    Either way the lift puts the person's standing ankle height (10th percentile of the scaled
+    ankle heights over the clip) at the robot's ankle height over its flat sole, and
+    ``toe_floor`` is the 10th percentile of the lifted toe heights.
+    joints: (T, 22, 3); scale: () height scale; center: (2,) ground point -> :class:`Scaling`.
     """
     if scaling not in SCALINGS:
         raise ValueError(f"envs/retarget.py: scaling must be one of {SCALINGS}, got {scaling!r}")
     j = jnp.asarray(joints)
     dt = j.dtype
-    c = jnp.concatenate([jnp.asarray(center, dt), jnp.zeros((1,), dt)])
+    c = jnp.asarray(center, dt)
+    s = jnp.asarray(scale, dt)
     if scaling == "height":
-        t = scale * (j - c) + c
+        bone, root = jnp.full((S.NUM_JOINTS,), s, dt), s
     else:
         kin = default_kinematics() if kin is None else kin
         robot = jnp.asarray(robot_segment_lengths(kin), dt)                       # (6,)
         person = _segment_lengths(j)                                              # (6,)
         ratio = robot / person
-        s_leg = (robot[1] + robot[2]) / (person[1] + person[2])
-        k = jnp.where(JOINT_SEGMENT >= 0, ratio[jnp.maximum(JOINT_SEGMENT, 0)], scale)  # (22,)
-        par = np.maximum(np.asarray(S.PARENTS), 0)
-        bone = (j - j[:, par]) * k[:, None]                                      # (T, 22, 3)
-        root = s_leg * (j[:, 0] - c) + c                                         # (T, 3)
-        t = root[:, None] + jnp.einsum("cb,tbi->tci", jnp.asarray(_PATH, dt), bone)
+        root = (robot[1] + robot[2]) / (person[1] + person[2])
+        bone = jnp.where(JOINT_SEGMENT >= 0, ratio[jnp.maximum(JOINT_SEGMENT, 0)], s)  # (22,)
+    root = jnp.full((3,), root, dt)
+    t = apply_scaling(j, Scaling(bone, root, c, jnp.zeros((), dt), jnp.zeros((), dt)))
     ankle = jnp.concatenate([t[:, 7, 2], t[:, 8, 2]])
     lift = _robot_constants()[1] - jnp.percentile(ankle, 10.0)
-    return t + jnp.array([0.0, 0.0, 1.0], dt) * lift
+    toe_floor = jnp.percentile(t[:, [10, 11], 2] + lift, 10.0)
+    return Scaling(bone, root, c, lift, toe_floor)
+
+
+def apply_scaling(joints, sc: Scaling):
+    """The person at the robot's size: the pelvis path scaled by ``sc.root`` (per axis) about
+    ``sc.center``, each bone by its ``sc.bone`` factor, raised by ``sc.lift``.
+    joints: (..., 22, 3) -> (..., 22, 3)."""
+    j = jnp.asarray(joints)
+    dt = j.dtype
+    c = jnp.concatenate([jnp.asarray(sc.center, dt), jnp.zeros((1,), dt)])
+    par = np.maximum(np.asarray(S.PARENTS), 0)
+    bone = (j - j[..., par, :]) * sc.bone[:, None]                               # (..., 22, 3)
+    root = sc.root * (j[..., 0, :] - c) + c                                      # (..., 3)
+    t = root[..., None, :] + jnp.einsum("cb,...bi->...ci", jnp.asarray(_PATH, dt), bone)
+    return t + jnp.array([0.0, 0.0, 1.0], dt) * sc.lift
+
+
+def targets(joints, scale, center, kin: Kinematics | None = None, scaling: str = "bones"):
+    """The scaled person the robot is fitted to (every joint, though 13 are keypoints): the
+    clip's own :func:`scaling_of` applied (:func:`apply_scaling`).
+    joints: (T, 22, 3); scale: () height scale; center: (2,) ground point -> (T, 22, 3).
+    """
+    return apply_scaling(joints, scaling_of(joints, scale, center, kin, scaling))
 
 
 # --------------------------------------------------------------------------------------------
@@ -599,15 +639,67 @@ def _sole_points(kin, x):
                                            jnp.asarray(kin.sole_offset, pos.dtype))
 
 
-def contact_weights(tj):
+def contact_weights(tj, toe_floor):
     """How planted each robot sole point's foot part is, from the scaled person: heel points
     follow the ankle, toe points the toe ("foot") joint; 1 within ``CONTACT_HEIGHT`` of its
-    planted height, 0 from ``CONTACT_HEIGHT + CONTACT_RAMP``. tj: (T, 22, 3) targets ->
-    (T, S)."""
-    heel = tj[:, [7, 8], 2] - _robot_constants()[1]                  # (T, 2) ankle over planted
-    toe = tj[:, [10, 11], 2] - jnp.percentile(tj[:, [10, 11], 2], 10.0)   # (T, 2)
-    h = jnp.concatenate([heel, toe], -1)[:, SOLE_PART]                # (T, S)
+    planted height (the robot's ankle height; ``toe_floor`` for the toes), 0 from
+    ``CONTACT_HEIGHT + CONTACT_RAMP``. tj: (..., 22, 3) targets; toe_floor: () m -> (..., S)."""
+    heel = tj[..., [7, 8], 2] - _robot_constants()[1]                # (..., 2) ankle over planted
+    toe = tj[..., [10, 11], 2] - toe_floor                           # (..., 2)
+    h = jnp.concatenate([heel, toe], -1)[..., SOLE_PART]             # (..., S)
     return jnp.clip((CONTACT_HEIGHT + CONTACT_RAMP - h) / CONTACT_RAMP, 0.0, 1.0)
+
+
+def frame_targets(tj, yaw, toe_floor):
+    """What the solve fits per frame, from the scaled person. tj: (..., 22, 3)
+    (:func:`apply_scaling`); yaw: (...) body heading (rad); toe_floor: () m.
+    -> (keypoints (..., K, 3), directions (..., D, 3) unit, heading (..., 2) (cos, sin),
+    contact weights (..., S))."""
+    tk = tj[..., KEYPOINT_JOINTS, :]
+    td = _unit(tj[..., DIRECTION_TO, :] - tj[..., DIRECTION_FROM, :])
+    th = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)], -1)
+    return tk, td, th, contact_weights(tj, toe_floor)
+
+
+class IKState(NamedTuple):
+    """What the frame-by-frame solve carries from one frame to the next."""
+    pose: tuple           # (root_pos (3,), root_rot (3, 3), hinges (19,)) the last solution
+    soles: jax.Array      # (S, 3) its sole points (world)
+    contact: jax.Array    # (S,) the contact weights it was solved with
+
+
+def first_solve(kin: Kinematics, config: RetargetConfig, frame) -> IKState:
+    """The first frame from a cold start: the standing pose turned to the heading, the pelvis
+    keypoint on its target, ``config.iters_first`` iterations without the temporal and sliding
+    terms (no previous frame). frame: one frame of :func:`frame_targets` (K, 3), (D, 3), (2,),
+    (S,). -> the state :func:`next_solve` starts from (solve frame 0 again with it)."""
+    tk, td, th, cw = frame
+    dt = tk.dtype
+    cy, sy = th[0], th[1]
+    rot0 = jnp.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]], dt)
+    q0 = jnp.clip(jnp.zeros(h1.NUM_HINGES, dt), kin.lower, kin.upper)
+    pos0 = tk[0] - rot0 @ jnp.asarray(kin.key_offset[0], dt)
+    x0 = (pos0, rot0, q0)
+    no_prev = jnp.zeros_like(cw)
+    cfg0 = dataclasses.replace(config, smooth=0.0, smooth_root=0.0)
+    x0 = _solve(kin, cfg0, x0, (tk, td, th, cw, x0, _sole_points(kin, x0), no_prev),
+                config.iters_first)
+    return IKState(x0, _sole_points(kin, x0), no_prev)
+
+
+def next_solve(kin: Kinematics, config: RetargetConfig, state: IKState, frame):
+    """One frame warm-started from the previous one: ``config.iters`` iterations with the
+    temporal term and the planted-sole terms against ``state``. frame: as :func:`first_solve`.
+    -> (the next IKState, the pose (root_pos (3,), root_rot (3, 3), hinges (19,)))."""
+    x = _solve(kin, config, state.pose, tuple(frame) + tuple(state), config.iters)
+    return IKState(x, _sole_points(kin, x), frame[3]), x
+
+
+def pose_qpos(pose):
+    """H1 qpos of solver poses: (root_pos (..., 3), root_rot (..., 3, 3), hinges (..., 19)) ->
+    (..., 26) (root position, quaternion (w, x, y, z), hinges)."""
+    pos, rot, q = pose
+    return jnp.concatenate([pos, quat_from_matrix(rot), q], -1)
 
 
 class Retargeted(NamedTuple):
@@ -629,7 +721,7 @@ def retarget(joints, kin: Kinematics | None = None, config: RetargetConfig = Ret
     scale: () robot/person height scale (default :func:`scale_for` of the clip; with
         ``config.scaling="bones"`` it scales only the toes, the segments take their own ratios).
     center: (2,) ground point the scaling keeps fixed (default the first frame's pelvis xy).
-    The floor lift comes from the clip's own ankle heights (:func:`targets`): give clips of a
+    The floor lift comes from the clip's own ankle heights (:func:`scaling_of`): give clips of a
     second or more; a single frame has its ankles put at the robot's standing ankle height.
     heading: (T,) body heading yaw (rad; default ``skeleton.heading_yaw(joints)``).
     Returns :class:`Retargeted`; hinges always inside the joint ranges.
@@ -640,35 +732,14 @@ def retarget(joints, kin: Kinematics | None = None, config: RetargetConfig = Ret
     s = scale_for(j) if scale is None else jnp.asarray(scale, dt)
     c = j[0, 0, :2] if center is None else jnp.asarray(center, dt)
     yaw = S.heading_yaw(j) if heading is None else jnp.asarray(heading, dt)
-    tj = targets(j, s, c, kin, config.scaling)                       # (T, 22, 3)
-    tk = tj[:, KEYPOINT_JOINTS]                                      # (T, K, 3)
-    td = _unit(tj[:, DIRECTION_TO] - tj[:, DIRECTION_FROM])          # (T, D, 3)
-    th = jnp.stack([jnp.cos(yaw), jnp.sin(yaw)], -1)                 # (T, 2)
-    cw = contact_weights(tj)                                      # (T, S)
-
-    # First frame: the standing pose turned to the heading, the pelvis keypoint on its target.
-    cy, sy = jnp.cos(yaw[0]), jnp.sin(yaw[0])
-    rot0 = jnp.array([[cy, -sy, 0.0], [sy, cy, 0.0], [0.0, 0.0, 1.0]], dt)
-    q0 = jnp.clip(jnp.zeros(h1.NUM_HINGES, dt), kin.lower, kin.upper)
-    pos0 = tk[0, 0] - rot0 @ jnp.asarray(kin.key_offset[0], dt)
-    x0 = (pos0, rot0, q0)
-    no_prev = jnp.zeros_like(cw[0])
-    first = (tk[0], td[0], th[0], cw[0], x0, _sole_points(kin, x0), no_prev)
-    # the temporal and sliding terms have no previous frame here: zero them for the first solve
-    cfg0 = dataclasses.replace(config, smooth=0.0, smooth_root=0.0)
-    x0 = _solve(kin, cfg0, x0, first, config.iters_first)
-
-    def step(carry, frame):
-        x, sole, cwp = carry
-        x = _solve(kin, config, x, frame + (x, sole, cwp), config.iters)
-        return (x, _sole_points(kin, x), frame[3]), x
-
-    init = (x0, _sole_points(kin, x0), no_prev)
-    _, (rp, rr, rq) = jax.lax.scan(step, init, (tk, td, th, cw))
-    qpos = jnp.concatenate([rp, quat_from_matrix(rr), rq], -1)
+    sc = scaling_of(j, s, c, kin, config.scaling)
+    frames = frame_targets(apply_scaling(j, sc), yaw, sc.toe_floor)     # each (T, ...)
+    init = first_solve(kin, config, tuple(f[0] for f in frames))
+    _, pose = jax.lax.scan(functools.partial(next_solve, kin, config), init, frames)
+    qpos = pose_qpos(pose)
     kp = keypoints_from_qpos(kin, qpos)
-    err = jnp.linalg.norm(kp - tk, axis=-1)
-    return Retargeted(qpos, kp, tk, err, s)
+    err = jnp.linalg.norm(kp - frames[0], axis=-1)
+    return Retargeted(qpos, kp, frames[0], err, s)
 
 
 def retarget_fn(kin: Kinematics | None = None, config: RetargetConfig = RetargetConfig(),
@@ -685,6 +756,66 @@ def retarget_fn(kin: Kinematics | None = None, config: RetargetConfig = Retarget
                             in_axes=(0,) + axes)(joints, scale, center, heading)
         return jax.jit(fb)
     return jax.jit(f)
+
+
+# --------------------------------------------------------------------------------------------
+# Online: a stream retargeted frame by frame (the live server's robot)
+class OnlineRetarget(NamedTuple):
+    """State of a stream retargeted frame by frame (:func:`online_start`, :func:`online_step`):
+    the scaling fixed at the start and the last frame's solution."""
+    scaling: Scaling
+    ik: IKState
+
+
+def online_scaling(start: Scaling, joints, kin: Kinematics | None = None,
+                   scaling: str = "bones") -> Scaling:
+    """A live frame's scaling: the person's proportions measured on this frame (the segment
+    ratios of :func:`scaling_of` on its own bone lengths, and the pelvis height by its own
+    leg-length ratio), the scene fixed at the start (``start``'s centre, horizontal factor,
+    lift and toe floor). A stream's reactor need not keep one size (a planner's drifts by
+    10-20 % over seconds); measured per frame, the targets keep the robot's proportions and
+    its pelvis height, while the scene (and the actor scaled with it) does not move.
+    joints: (22, 3) -> :class:`Scaling`."""
+    j = jnp.asarray(joints)[None]
+    own = scaling_of(j, scale_for(j), start.center, kin, scaling)
+    return own._replace(root=start.root.at[2].set(own.root[2]), lift=start.lift,
+                        toe_floor=start.toe_floor)
+
+
+def online_start(joints, kin: Kinematics | None = None,
+                 config: RetargetConfig = RetargetConfig(),
+                 scaling: Scaling | None = None) -> OnlineRetarget:
+    """Start retargeting a stream at its first frame (jit-able; ``kin``/``config`` static).
+
+    joints: (22, 3) the first frame (Z up, metres, floor at z = 0); scaling: the stream's
+    :class:`Scaling` (default :func:`scaling_of` this one frame: the height scale
+    :func:`scale_for` of it, the centre its pelvis ground point, the segment ratios its bone
+    lengths and the lift its ankles, so give a standing frame). The first solve is
+    :func:`first_solve`'s; feed the same frame to :func:`online_step` next, as :func:`retarget`
+    does: with a clip's own scaling and ``adapt=False`` the steps reproduce :func:`retarget`.
+    """
+    kin = default_kinematics() if kin is None else kin
+    j = jnp.asarray(joints, jnp.float32)[None]                               # (1, 22, 3)
+    if scaling is None:
+        scaling = scaling_of(j, scale_for(j), j[0, 0, :2], kin, config.scaling)
+    frame = frame_targets(apply_scaling(j, scaling), S.heading_yaw(j), scaling.toe_floor)
+    return OnlineRetarget(scaling, first_solve(kin, config, tuple(f[0] for f in frame)))
+
+
+def online_step(state: OnlineRetarget, joints, kin: Kinematics | None = None,
+                config: RetargetConfig = RetargetConfig(), adapt: bool = True):
+    """One frame of the stream (jit-able; ``kin``/``config``/``adapt`` static): scaled with
+    :func:`online_scaling` of ``state.scaling`` (``adapt``) or with ``state.scaling`` itself,
+    solved by :func:`next_solve` (``config.iters`` Gauss-Newton iterations warm-started from the
+    previous frame's solution). joints: (22, 3).
+    -> (state, qpos (26,), targets (K, 3) the scaled keypoints fitted)."""
+    kin = default_kinematics() if kin is None else kin
+    j = jnp.asarray(joints, jnp.float32)
+    sc = online_scaling(state.scaling, j, kin, config.scaling) if adapt else state.scaling
+    frame = tuple(f[0] for f in frame_targets(apply_scaling(j[None], sc),
+                                               S.heading_yaw(j[None]), sc.toe_floor))
+    ik, pose = next_solve(kin, config, state.ik, frame)
+    return OnlineRetarget(state.scaling, ik), pose_qpos(pose), frame[0]
 
 
 # --------------------------------------------------------------------------------------------

@@ -118,6 +118,7 @@ from mujoco import mjx
 from humanx_jax import rotations as R
 from humanx_jax import skeleton as S
 
+from envs import clearance as CL
 from envs import humanoid as H
 from envs import motion_lib as ML
 
@@ -224,9 +225,20 @@ class EnvConfig:
     # pelvis on the reference pelvis (position and rotation), as residual force control does;
     # its stiffness grows with root_assist (sim_model); annealed to 0 by train/campaign.py.
     root_assist: float = 0.0
+    # clearance from the actor (envs.clearance; 0: off): the reference reactor moved on the ground
+    # away from a real actor it would overlap, by the least shift that keeps the capsule bodies
+    # clear_margin m apart, gated by the actor weight w (with its pelvis-distance term at
+    # clear_w_distance m) between clear_gate[0] and clear_gate[1], at most clear_speed m/s
+    clear_margin: float = 0.0           # m
+    clear_speed: float = 1.5            # m/s
+    clear_release: float = 0.3          # m/s, back toward a smaller shift
+    clear_shift_vel: float = 0.0        # 1: the moved reference's velocities include the shift's
+    clear_gate: tuple = (0.1, 0.3)      # w
+    clear_w_distance: float = 0.5       # m
 
     def __post_init__(self):   # a config read back from JSON/YAML holds a list
         object.__setattr__(self, "collide_gap", tuple(float(g) for g in self.collide_gap))
+        object.__setattr__(self, "clear_gate", tuple(float(g) for g in self.clear_gate))
         if self.solo_share is not None and not 0.0 <= self.solo_share <= 1.0:
             raise ValueError(f"envs/tracking.py: solo_share {self.solo_share} is not in [0, 1]")
         if not 0.0 <= self.absent_prob <= 1.0:
@@ -477,6 +489,36 @@ def failed(joints, ref_joints, cfg: EnvConfig, w=0.0):
     return jnp.any(dist > limit[..., None], -1)
 
 
+def shifted(fr: ML.Frame, shift, shift_vel=None) -> ML.Frame:
+    """The frame moved on the ground by ``shift`` (3,) m, moving at ``shift_vel`` (3,) m/s (its
+    joint and root velocities get it; rotations unchanged)."""
+    if shift_vel is None:
+        return fr.replace(joints=fr.joints + shift)
+    return fr.replace(joints=fr.joints + shift, joint_vel=fr.joint_vel + shift_vel,
+                      root_vel=fr.root_vel + shift_vel)
+
+
+def clearance_target(cfg: EnvConfig, ref_joints, real, pred, present):
+    """The shift (3,) of the reference (22, 3) that clears the real actor (22, 3), gated by the
+    actor weight of the predicted (22, 3) one (envs.clearance); zeros when cfg.clear_margin is 0
+    or the actor is absent (present: () bool)."""
+    if cfg.clear_margin <= 0:   # static
+        return jnp.zeros(3)
+    w = actor_weight(pred, real, present, cfg.clear_w_distance)
+    g = CL.gate(w, *cfg.clear_gate) * present
+    return g * CL.needed_shift(ref_joints, real, cfg.clear_margin)
+
+
+def clearance_step(cfg: EnvConfig, prev, ref_joints, real, pred, present):
+    """The applied shift (3,) one control step on: prev (3,) moved toward clearance_target by
+    at most cfg.clear_speed * CONTROL_DT."""
+    if cfg.clear_margin <= 0:   # static
+        return prev
+    target = clearance_target(cfg, ref_joints, real, pred, present)
+    return CL.step_shift(prev, target, cfg.clear_speed * H.CONTROL_DT,
+                         cfg.clear_release * H.CONTROL_DT)
+
+
 # --------------------------------------------------------------------------------------------
 class TrackingEnv(brax_base.Env):
     """Brax Env: the MJX humanoid tracking a MotionLib's reactor clips, actor-aware."""
@@ -558,16 +600,6 @@ class TrackingEnv(brax_base.Env):
         lib, cfg = self.lib, self.cfg
         k_mis, k_clip, k_noise, k_next, k_col = jax.random.split(rng, 5)
         fr = ML.frame(lib, clip, start)
-        qpos = H.qpos_from_pose(fr.local_quats, fr.joints[0])
-        qvel = jnp.concatenate([fr.root_vel, fr.root_angvel_local, fr.hinge_vel])
-        data = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel,
-                                              ctrl=H.hinge_targets(fr.local_quats))
-        if cfg.reset_kinematics:
-            data = self._refresh(data)
-            sim = kinematics_of(data, cfg.scale)
-        else:  # no forward pass yet: velocities of the reference the humanoid is placed on
-            sim = kinematics_of(data, cfg.scale)
-            sim = Kinematics(sim.joints, sim.quats, fr.joint_vel, fr.joint_angvel)
         pclip, pt0 = ML.sample(lib, k_clip)
         kc1, kc2, kc3 = jax.random.split(k_col, 3)
         collide = (jax.random.uniform(kc1) < cfg.collide_prob) & fr.present & lib.present[pclip]
@@ -584,7 +616,22 @@ class TrackingEnv(brax_base.Env):
                     pred_clip=pclip, pred_t0=pt0, success=jnp.ones(()), rng=k_next,
                     prev_action=jnp.zeros(H.NUM_ACTUATORS))
         real, pred, true = self._actor_obs(info, fr, info["t"], k_noise)
-        obs = self._obs(info, sim, real, pred, self._present(info, fr))
+        present = self._present(info, fr)
+        # clearance: a reset stands on the reference already moved clear of the actor
+        shift0 = clearance_target(cfg, fr.joints, real, pred, present)
+        fr = shifted(fr, shift0)
+        qpos = H.qpos_from_pose(fr.local_quats, fr.joints[0])
+        qvel = jnp.concatenate([fr.root_vel, fr.root_angvel_local, fr.hinge_vel])
+        data = mjx.make_data(self.mx).replace(qpos=qpos, qvel=qvel,
+                                              ctrl=H.hinge_targets(fr.local_quats))
+        if cfg.reset_kinematics:
+            data = self._refresh(data)
+            sim = kinematics_of(data, cfg.scale)
+        else:  # no forward pass yet: velocities of the reference the humanoid is placed on
+            sim = kinematics_of(data, cfg.scale)
+            sim = Kinematics(sim.joints, sim.quats, fr.joint_vel, fr.joint_angvel)
+        obs, info = self._obs({**info, "shift": shift0}, sim, real, pred, present)
+        info = {**info, "shift_first": info["shift"], "shift_vel_first": info["shift_vel"]}
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints,
                                                                            axis=-1)),
@@ -595,9 +642,13 @@ class TrackingEnv(brax_base.Env):
                                metrics=metrics, info=info)
 
     def _obs(self, info, sim, real, pred, present):
-        """Observation with goal ref[t+1]; real, pred: (22, 3) observed actors at frame t."""
+        """(observation with goal ref[t+1], info with ``shift`` the clearance shift (3,) of that
+        goal). info["shift"] comes in as frame t's; real, pred: (22, 3) observed actors at t."""
         goal = ML.frame(self.lib, info["clip"], info["t"] + 1)
-        return observation(sim, goal, real, pred, present)
+        shift = clearance_step(self.cfg, info["shift"], goal.joints, real, pred, present)
+        vel = (shift - info["shift"]) / H.CONTROL_DT * self.cfg.clear_shift_vel
+        obs = observation(sim, shifted(goal, shift, vel), real, pred, present)
+        return obs, {**info, "shift": shift, "shift_vel": vel}
 
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
@@ -608,7 +659,7 @@ class TrackingEnv(brax_base.Env):
     def step(self, state: brax_base.State, action) -> brax_base.State:
         cfg, lib, info = self.cfg, self.lib, state.info
         t = info["t"] + 1
-        ref = ML.frame(lib, info["clip"], t)
+        ref = shifted(ML.frame(lib, info["clip"], t), info["shift"], info["shift_vel"])
         data = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         data = data.replace(ctrl=control(cfg, data, ref, action))
@@ -639,13 +690,15 @@ class TrackingEnv(brax_base.Env):
         success = info["success"] * (mean_d <= cfg.eval_threshold) * finite
         info = {**info, "success": success.astype(jnp.float32)}
 
-        obs = self._obs(info, sim, real, pred, present)
+        obs, info = self._obs(info, sim, real, pred, present)
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
         if cfg.restart_on_done:   # the wrapper puts the first pipeline_state/obs back: match them
             ends = (done > 0) | (t - info["start"] >= cfg.episode_length)
             info = {**info, "t": jnp.where(ends, info["start"], t),
                     "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32),
-                    "prev_action": jnp.where(ends, 0.0, action)}
+                    "prev_action": jnp.where(ends, 0.0, action),
+                    "shift": jnp.where(ends, info["shift_first"], info["shift"]),
+                    "shift_vel": jnp.where(ends, info["shift_vel_first"], info["shift_vel"])}
         else:
             info = {**info, "prev_action": action}
         reward = jnp.where(finite, reward, 0.0)

@@ -10,12 +10,16 @@ Three groups, as in the paper, plus the tracker's metrics and the seed-repeat st
 * **Reaction quality** in an embedding space (features of the text-motion evaluator,
   :mod:`eval.evaluator`): :func:`fid`, :func:`diversity`, :func:`mm_dist`, :func:`r_precision`.
 * **Physical plausibility**, in millimetres: :func:`penetration`, :func:`floating`,
-  :func:`skating`. The "lowest body point" is the lowest *foot joint* (``skeleton.FOOT_JOINTS``:
-  both ankles and both feet) -- the joints the project's floor convention puts on ``z = 0``
-  (``data.ops.align_floor``) -- not a mesh vertex (the project has no body mesh).
+  :func:`skating` (and :func:`penetration_of`, :func:`floating_of`, :func:`skating_of` of
+  another body's lowest point and foot points: the robot's, ``eval/robot.py``). The "lowest
+  body point" is the lowest *foot joint* (``skeleton.FOOT_JOINTS``: both ankles and both feet)
+  -- the joints the project's floor convention puts on ``z = 0`` (``data.ops.align_floor``) --
+  not a mesh vertex (the project has no body mesh).
 * **Interaction quality**: :func:`interpenetration_volume` (cm^3, capsule bodies sampled on a
-  grid), :func:`cross_distance_features`, :func:`fid_cd`, :func:`div_cd` (Duolando/Bailando
-  style, z-scored by the ground truth's statistics).
+  grid; :func:`capsule_overlap_volume` for any two capsule bodies),
+  :func:`cross_distance_features` (:func:`cross_distance_points` of any key points),
+  :func:`fid_cd`, :func:`div_cd` (Duolando/Bailando style, z-scored by the ground truth's
+  statistics).
 * **Tracking** (PHC's definitions): :func:`mpjpe`, :func:`mpjpe_local`, :func:`accel_error`,
   :func:`velocity_error` (mm, mm/frame^2, mm/frame), :func:`success`.
 * :func:`mean_and_interval` for the mean and 95% interval over repeated runs (20 seeds).
@@ -30,8 +34,10 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import stats as _scipy_stats
 
-from humanx_jax.data.ops import foot_skating
-from humanx_jax.skeleton import FOOT_JOINTS, FPS, JOINT_INDEX, NUM_JOINTS, PARENTS
+from humanx_jax.data.ops import foot_skating, point_skating
+from humanx_jax.skeleton import (  # noqa: F401  (the capsule body, re-exported)
+    BODY_RADII, CAPSULE_NAMES, CAPSULES, FOOT_JOINTS, FPS, HEAD_CENTRE, HEAD_RADIUS, JOINT_INDEX,
+    NUM_JOINTS, PARENTS, body_capsules)
 
 MM = 1000.0   # metres -> millimetres
 
@@ -196,10 +202,15 @@ def penetration(joints, floor: float = 0.0):
 
     joints: (..., T, 22, 3) world positions (Z up, metres), floor at z = ``floor``. The lowest
     point is the lowest foot joint (:func:`lowest_point`); a frame with it above the floor
-    contributes 0. Returns (...,) in millimetres.
+    contributes 0 (:func:`penetration_of`). Returns (...,) in millimetres.
     """
-    z = lowest_point(joints)
-    return jnp.mean(jnp.maximum(floor - z, 0.0), axis=-1) * MM
+    return penetration_of(lowest_point(joints), floor)
+
+
+def penetration_of(lowest, floor: float = 0.0):
+    """:func:`penetration` of given lowest-point heights (any body, e.g. a robot's soles).
+    lowest: (..., T) metres -> (...,) mm."""
+    return jnp.mean(jnp.maximum(floor - jnp.asarray(lowest), 0.0), axis=-1) * MM
 
 
 def floating(joints, tol: float = 0.005, floor: float = 0.0):
@@ -207,10 +218,15 @@ def floating(joints, tol: float = 0.005, floor: float = 0.0):
 
     joints: (..., T, 22, 3). Per frame ``max(z_low - floor - tol, 0)`` with z_low the lowest
     foot joint (:func:`lowest_point`), tol = 5 mm by default; airborne frames of a real jump count
-    too (as in PhysDiff-style evaluations). Returns (...,) in millimetres.
+    too (as in PhysDiff-style evaluations; :func:`floating_of`). Returns (...,) in millimetres.
     """
-    z = lowest_point(joints)
-    return jnp.mean(jnp.maximum(z - floor - tol, 0.0), axis=-1) * MM
+    return floating_of(lowest_point(joints), tol, floor)
+
+
+def floating_of(lowest, tol: float = 0.005, floor: float = 0.0):
+    """:func:`floating` of given lowest-point heights (any body). lowest: (..., T) metres ->
+    (...,) mm."""
+    return jnp.mean(jnp.maximum(jnp.asarray(lowest) - floor - tol, 0.0), axis=-1) * MM
 
 
 def skating(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
@@ -224,48 +240,19 @@ def skating(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
     return foot_skating(joints, fps, height, speed) * MM
 
 
+def skating_of(points, fps: float = FPS, height=(0.12, 0.06), speed: float = 0.5):
+    """:func:`skating` of given foot points (any body, e.g. a robot's ankles and toes) in the
+    order of ``skeleton.FOOT_JOINTS`` (L_ankle, L_foot, R_ankle, R_foot), with the same contact
+    rule (``height`` for the ankle and the foot point). points: (..., T, 4, 3) -> (...,) mm."""
+    return point_skating(points, fps, (height[0], height[1], height[0], height[1]), speed) * MM
+
+
 # ----------------------------------------------------------------------------------------------
 # Interaction quality: interpenetration volume (capsule bodies)
 # ----------------------------------------------------------------------------------------------
 
-# The capsule body: one capsule per bone parent -> child (named by the child joint) plus a head
-# sphere. Capsule k spans ``J[a] + s * (J[b] - J[a])`` for s in [sa, sb]; sa == sb is a sphere.
-# Radii in metres for an adult (standing height ~1.7 m); torso capsules overlap each other, which
-# does not matter because a point counts once however many capsules of one body contain it.
-_BONE_RADIUS = {
-    "L_hip": 0.09, "R_hip": 0.09,             # pelvis -> hip: the pelvis / buttocks
-    "spine1": 0.11, "spine2": 0.11, "spine3": 0.11,   # lower and mid torso
-    "L_knee": 0.07, "R_knee": 0.07,           # thighs
-    "L_ankle": 0.05, "R_ankle": 0.05,         # shins
-    "L_foot": 0.04, "R_foot": 0.04,           # feet (ankle -> ball)
-    "neck": 0.07,                             # spine3 -> neck: upper chest
-    "L_collar": 0.07, "R_collar": 0.07,       # spine3 -> collar: upper chest, sideways
-    "head": 0.05,                             # neck -> head joint: the neck
-    "L_shoulder": 0.05, "R_shoulder": 0.05,   # collar -> shoulder
-    "L_elbow": 0.045, "R_elbow": 0.045,       # upper arms
-    "L_wrist": 0.04, "R_wrist": 0.04,         # forearms (no hand joints in SMPL-22)
-}
-HEAD_RADIUS = 0.10
-HEAD_CENTRE = 1.3   # head sphere centre: neck + 1.3 * (head - neck), i.e. above the head joint
-_NAMES = tuple(n for n in JOINT_INDEX if n != "pelvis")
-CAPSULE_NAMES: tuple[str, ...] = _NAMES + ("head_sphere",)
-# (a, b, sa, sb) per capsule; 22 capsules: bones of joints 1..21, then the head sphere.
-CAPSULES = np.array(
-    [[PARENTS[j], j, 0.0, 1.0] for j in range(1, NUM_JOINTS)]
-    + [[JOINT_INDEX["neck"], JOINT_INDEX["head"], HEAD_CENTRE, HEAD_CENTRE]], np.float32)
-BODY_RADII = np.array([_BONE_RADIUS[n] for n in _NAMES] + [HEAD_RADIUS], np.float32)
-
-
-def body_capsules(joints):
-    """Capsule segments of the SMPL-22 body. joints: (..., 22, 3) -> (..., 22, 2, 3) endpoints
-    in the order of :data:`CAPSULE_NAMES` (radii: :data:`BODY_RADII`)."""
-    _check_last("body_capsules", joints, 2, (NUM_JOINTS, 3))
-    j = jnp.asarray(joints)
-    a = j[..., CAPSULES[:, 0].astype(np.int32), :]
-    b = j[..., CAPSULES[:, 1].astype(np.int32), :]
-    sa = jnp.asarray(CAPSULES[:, 2:3])
-    sb = jnp.asarray(CAPSULES[:, 3:4])
-    return jnp.stack([a + sa * (b - a), a + sb * (b - a)], axis=-2)
+# The capsule body (humanx_jax.skeleton: CAPSULES, BODY_RADII, body_capsules) is the one
+# interpenetration_volume measures and envs.clearance keeps clear.
 
 
 def _inside(points, seg, radii):
@@ -304,31 +291,44 @@ def _capsule_overlap_one(seg_a, rad_a, seg_b, rad_b, grid):
 def capsule_overlap_volume(seg_a, radii_a, seg_b, radii_b, grid: int = 32):
     """Volume of the intersection of two unions of capsules, in cm^3 (grid quadrature).
 
-    seg_a: (..., K, 2, 3) capsule axis endpoints of body A (metres), radii_a: (K,) metres;
-    seg_b: (..., L, 2, 3), radii_b: (L,). A capsule is the set of points within its radius of
-    its segment (a sphere when both endpoints coincide). The volume of (union of A's capsules) ∩
-    (union of B's capsules) is estimated by the midpoint rule on a regular grid of ``grid^3``
-    cells tiling the box that bounds every intersection of an A-capsule's bounding box with a
-    B-capsule's bounding box (outside that box the bodies cannot overlap): the step on each axis
-    is that box's extent / ``grid``. ``grid`` is static (the function jits; poses are processed
+    seg_a: (..., K, 2, 3) capsule axis endpoints of body A (metres), radii_a: (K,) metres, or
+    (..., K) per pose (broadcast against the leading axes, e.g. a body scaled per clip);
+    seg_b: (..., L, 2, 3), radii_b: (L,) or (..., L). A capsule is the set of points within its
+    radius of its segment (a sphere when both endpoints coincide). The volume of (union of A's
+    capsules) ∩ (union of B's capsules) is estimated by the midpoint rule on a regular grid of
+    ``grid^3`` cells tiling the box that bounds every intersection of an A-capsule's bounding
+    box with a B-capsule's bounding box (outside that box the bodies cannot overlap): the step
+    on each axis is that box's extent / ``grid``. ``grid`` is static (the function jits; poses are processed
     one at a time with ``lax.map``, memory ``grid^3 * (K + L)``). Bodies whose capsule boxes do
     not touch give exactly 0. Returns (...,) cm^3.
     """
     seg_a, seg_b = jnp.asarray(seg_a, jnp.float32), jnp.asarray(seg_b, jnp.float32)
     ra, rb = jnp.asarray(radii_a, jnp.float32), jnp.asarray(radii_b, jnp.float32)
-    if seg_a.ndim < 3 or seg_a.shape[-2:] != (2, 3) or ra.shape != seg_a.shape[-3:-2]:
+    if seg_a.ndim < 3 or seg_a.shape[-2:] != (2, 3) or ra.ndim < 1 or \
+            ra.shape[-1:] != seg_a.shape[-3:-2]:
         raise ValueError(f"eval.metrics.capsule_overlap_volume: seg_a must be (..., K, 2, 3) with "
-                         f"radii_a (K,), got {seg_a.shape} and {ra.shape}")
-    if seg_b.ndim < 3 or seg_b.shape[-2:] != (2, 3) or rb.shape != seg_b.shape[-3:-2]:
+                         f"radii_a (K,) or (..., K), got {seg_a.shape} and {ra.shape}")
+    if seg_b.ndim < 3 or seg_b.shape[-2:] != (2, 3) or rb.ndim < 1 or \
+            rb.shape[-1:] != seg_b.shape[-3:-2]:
         raise ValueError(f"eval.metrics.capsule_overlap_volume: seg_b must be (..., L, 2, 3) with "
-                         f"radii_b (L,), got {seg_b.shape} and {rb.shape}")
-    lead = jnp.broadcast_shapes(seg_a.shape[:-3], seg_b.shape[:-3])
-    seg_a = jnp.broadcast_to(seg_a, lead + seg_a.shape[-3:]).reshape((-1,) + seg_a.shape[-3:])
-    seg_b = jnp.broadcast_to(seg_b, lead + seg_b.shape[-3:]).reshape((-1,) + seg_b.shape[-3:])
-    fn = lambda ab: _capsule_overlap_one(ab[0], ra, ab[1], rb, int(grid))  # noqa: E731
+                         f"radii_b (L,) or (..., L), got {seg_b.shape} and {rb.shape}")
+    lead = jnp.broadcast_shapes(seg_a.shape[:-3], seg_b.shape[:-3], ra.shape[:-1],
+                                rb.shape[:-1])
+
+    def flat(x, tail: int):
+        return jnp.broadcast_to(x, lead + x.shape[x.ndim - tail:]).reshape(
+            (-1,) + x.shape[x.ndim - tail:])
+
+    fn = lambda x: _capsule_overlap_one(x[0], x[1], x[2], x[3], int(grid))  # noqa: E731
     # lax.map: one pose at a time keeps memory at grid^3 * (K + L) however many poses there are.
-    vol = jax.lax.map(fn, (seg_a, seg_b))
+    vol = jax.lax.map(fn, (flat(seg_a, 3), flat(ra, 1), flat(seg_b, 3), flat(rb, 1)))
     return vol.reshape(lead)
+
+
+def iv_grid(resolution: float = 0.02, max_extent: float = 0.64) -> int:
+    """Cells per axis of the interpenetration-volume grid (:func:`interpenetration_volume`):
+    ``ceil(max_extent / resolution)``, at least 1."""
+    return max(1, int(math.ceil(float(max_extent) / float(resolution) - 1e-9)))
 
 
 def interpenetration_volume(joints_a, joints_b, radii=None, resolution: float = 0.02,
@@ -356,8 +356,8 @@ def interpenetration_volume(joints_a, joints_b, radii=None, resolution: float = 
     if np.shape(r) != (len(CAPSULE_NAMES),):
         raise ValueError(f"eval.metrics.interpenetration_volume: radii must be "
                          f"({len(CAPSULE_NAMES)},), got {np.shape(r)}")
-    grid = max(1, int(math.ceil(float(max_extent) / float(resolution) - 1e-9)))
-    return capsule_overlap_volume(body_capsules(joints_a), r, body_capsules(joints_b), r, grid)
+    return capsule_overlap_volume(body_capsules(joints_a), r, body_capsules(joints_b), r,
+                                  iv_grid(resolution, max_extent))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -378,16 +378,24 @@ def cross_distance_features(a, b, joints=CROSS_DISTANCE_JOINTS):
     a, b: (..., T, 22, 3) the two people (e.g. reactor, actor). Per frame the 10 x 10 matrix
     ``|a[joints[i]] - b[joints[j]]|`` (metres; rows a's joints, columns b's, row-major) is formed
     over :data:`CROSS_DISTANCE_JOINTS` (pelvis, ankles, feet, head, shoulders, wrists)
-    and averaged over the T frames. Returns (..., len(joints)^2) = (..., 100).
+    and averaged over the T frames (:func:`cross_distance_points`). Returns (..., len(joints)^2)
+    = (..., 100).
     """
     _check_last("cross_distance_features", a, 3, (NUM_JOINTS, 3))
     _check_last("cross_distance_features", b, 3, (NUM_JOINTS, 3))
     idx = jnp.asarray(joints)
-    pa = jnp.asarray(a)[..., idx, :]                                    # (..., T, 10, 3)
-    pb = jnp.asarray(b)[..., idx, :]
-    d = jnp.linalg.norm(pa[..., :, None, :] - pb[..., None, :, :], axis=-1)   # (..., T, 10, 10)
+    return cross_distance_points(jnp.asarray(a)[..., idx, :], jnp.asarray(b)[..., idx, :])
+
+
+def cross_distance_points(pa, pb):
+    """Cross-distance features of given key points (any body: a robot's points for the
+    person's :data:`CROSS_DISTANCE_JOINTS`): per frame the P x Q distance matrix
+    ``|pa[i] - pb[j]|`` (row-major), averaged over the T frames.
+    pa: (..., T, P, 3), pb: (..., T, Q, 3) -> (..., P * Q)."""
+    pa, pb = jnp.asarray(pa), jnp.asarray(pb)
+    d = jnp.linalg.norm(pa[..., :, None, :] - pb[..., None, :, :], axis=-1)   # (..., T, P, Q)
     m = jnp.mean(d, axis=-3)
-    return m.reshape(m.shape[:-2] + (len(joints) ** 2,))
+    return m.reshape(m.shape[:-2] + (pa.shape[-2] * pb.shape[-2],))
 
 
 def feature_stats(feat, eps: float = 1e-10):

@@ -32,6 +32,13 @@ COLUMNS = [
     ("Interaction", "div_cd", "Div_cd", 0),
     ("Latency", "window_latency_ms_batch1", "ms / window", -1),
 ]
+# ``humanx eval --robot h1``'s rows only (eval/robot.py): shown by eval.sweep.markdown_table when
+# a row has them.
+ROBOT_COLUMNS = [
+    ("Robot", "keypoint_error_mm", "keypoint err. (mm)", -1),
+    ("Robot", "limit_violations", "limit viol.", -1),
+    ("Robot", "robot_ms_per_frame_batch1", "ms / frame", -1),
+]
 ARROW = {-1: "↓", 1: "↑", 0: "→"}
 
 

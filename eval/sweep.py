@@ -164,7 +164,8 @@ def summarise(rows: list[dict]) -> dict:
 
 def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int,
                 iv_every: int, gt_cd: dict, react_fn=None, progress: bool = True,
-                desc: str = "eval seeds", keep: int = 0, latency_repeats: int = 20) -> dict:
+                desc: str = "eval seeds", keep: int = 0, latency_repeats: int = 20,
+                keep_reactors: bool = False) -> dict:
     """Every metric of one model over ``seeds`` planner seeds.
 
     test: :func:`load_test_split`'s dict; text: (N, E) embeddings; has_text: (N,) 1/0 (all 0: the
@@ -172,9 +173,10 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
     react_fn: optional ``seed -> (reactor (N, T, 22, 3), seconds per window[, extra metrics
     dict])`` replacing the kinematic ``batched_react`` (physics rows). ``keep``: how many
     interactions of seed 0 to return (for videos); latency_repeats: timed batch-1 windows
-    (the median is reported). Returns dict(metrics {key: {"mean", "ci95"}}
+    (the median is reported); keep_reactors: also return every seed's reactor (for the robot
+    rows, ``eval/robot.py``). Returns dict(metrics {key: {"mean", "ci95"}}
     including the window latency at batch 1 and at batch N (ms), per_seed list, samples (keep,
-    T, 22, 3)).
+    T, 22, 3), reactors (one (N, T, 22, 3) per seed, or None)).
     """
     from tqdm.auto import tqdm
 
@@ -185,13 +187,15 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
         def react_fn(s):
             return batched_react(model, params, stats, actor, text, has_text, seed=s, warmup=warm)
 
-    per_seed, lat, samples = [], [], None
+    per_seed, lat, samples, kept = [], [], None, []
     for s in tqdm(range(seeds), desc=desc, disable=not progress):
         reactor, sec, *extra = react_fn(s)
         if not np.isfinite(reactor).all():
             raise ValueError(f"{desc}: seed {s} produced non-finite reactor joints")
         if s == 0:
             samples = reactor[:keep].copy()
+        if keep_reactors:
+            kept.append(reactor)
         lat.append(sec)
         per_seed.append({**_metrics(ev, reactor, gt, actor, texts, gt_cd, iv_every, s),
                          **(extra[0] if extra else {})})
@@ -200,7 +204,8 @@ def sweep_model(model, params, stats, test: dict, text, has_text, ev, seeds: int
     metrics["window_latency_ms_batch1"] = {"mean": single * 1000, "ci95": 0.0}
     metrics[f"window_latency_ms_batch{len(actor)}"] = {"mean": float(np.median(lat)) * 1000,
                                                         "ci95": 0.0}
-    return {"metrics": metrics, "per_seed": per_seed, "samples": samples}
+    return {"metrics": metrics, "per_seed": per_seed, "samples": samples,
+            "reactors": kept if keep_reactors else None}
 
 
 def sweep_ground_truth(test: dict, ev, seeds: int, iv_every: int, gt_cd: dict) -> dict:
@@ -306,10 +311,14 @@ def load_evaluator(directory, encoder: str, max_length: int, texts: CachedTexts 
 def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: int = 0,
               frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
               progress: bool = True, physics=None, tracker=None,
-              replan_every: int = DEFAULT_REPLAN_EVERY) -> dict:
+              replan_every: int = DEFAULT_REPLAN_EVERY, robot: str | None = None,
+              robot_tracker=None, robot_compiler_options=None) -> dict:
     """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
-    MJX (:func:`physics_react_fn`). Returns {"rows", "config", "seconds"}; "config" holds the
+    MJX (:func:`physics_react_fn`). With ``robot="h1"`` the kinematic row's reactions are also
+    put on the Unitree H1 (``eval/robot.py``: the rows ``robot.GT_ROW``, ``robot.ROW`` and, with
+    an H1 tracking policy ``robot_tracker``, ``robot.PHYSICS_ROW``; its rollout compiled with
+    ``robot_compiler_options``). Returns {"rows", "config", "seconds"}; "config" holds the
     seconds of each row too."""
     from humanx_jax.checkpoint import DEFAULT_EVALUATOR, default_planner_path, use_physics
 
@@ -317,6 +326,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
         raise ValueError(f"--seeds {seeds}: the 95% interval needs at least 2 seeds")
     t_start = time.time()
     physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
+    robot_trk = _robot_setup(robot, robot_tracker)     # so do a missing model or H1 policy
     planner, params, stats, meta = load_model(checkpoint or default_planner_path())
     test = load_test_split(n_clips, data_seed, frames, max_clips)
     # the text cache is read once: for the planner's condition and, when every clip has a
@@ -332,9 +342,9 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     rows = {"ground truth": sweep_ground_truth(test, ev, seeds, iv_every, gt_cd)}
     seconds = {}
     t0 = time.time()
-    rows[f"{name} (kinematic)"] = sweep_model(planner, params, stats, test, text, has, ev, seeds,
-                                              iv_every, gt_cd, progress=progress,
-                                              desc="kinematic seeds")["metrics"]
+    kin = sweep_model(planner, params, stats, test, text, has, ev, seeds, iv_every, gt_cd,
+                      progress=progress, desc="kinematic seeds", keep_reactors=bool(robot))
+    rows[f"{name} (kinematic)"] = kin["metrics"]
     seconds["kinematic"] = time.time() - t0
     if physics:
         t0 = time.time()
@@ -344,6 +354,12 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
                                                 iv_every, gt_cd, react_fn=react, progress=progress,
                                                 desc="physics seeds")["metrics"]
         seconds["physics"] = time.time() - t0
+    if robot:
+        t0 = time.time()
+        rows.update(robot_rows(kin["reactors"], test, iv_every, robot_trk,
+                               kin["metrics"]["window_latency_ms_batch1"], progress,
+                               robot_compiler_options))
+        seconds["robot"] = time.time() - t0
     return {"rows": rows,
             "config": {"clips": len(test["actor"]), "frames": frames, "seeds": seeds,
                        "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
@@ -351,8 +367,44 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
                        "planner": str(checkpoint or default_planner_path()),
                        "physics": bool(physics), "replan_every": replan_every,
                        "tracker": str(tracker) if physics else None,
-                       "row_seconds": seconds},
+                       "robot": robot, "robot_tracker": str(robot_tracker) if robot_trk
+                       else None, "row_seconds": seconds},
             "seconds": time.time() - t_start}
+
+
+def _robot_setup(robot: str | None, robot_tracker=None):
+    """Check the robot rows can run before any work: a known robot, its model, the H1 policy
+    (``--robot-tracker``) loaded (None without one). ValueError for a policy without a robot."""
+    if not robot:
+        if robot_tracker:
+            raise ValueError("--robot-tracker is the H1's tracking policy: use it with --robot h1")
+        return None
+    from humanx_jax import robot as RB
+
+    RB.check_robot(robot)
+    RB.check_model()
+    return RB.load_robot_tracker(robot_tracker) if robot_tracker else None
+
+
+def robot_rows(reactors: list, test: dict, iv_every: int, tracker=None, window_latency=None,
+               progress: bool = True, compiler_options=None) -> dict:
+    """The robot rows (``eval/robot.py``) of a planner's reactions, {row: {metric: {"mean",
+    "ci95"}}}: the ground truth retargeted (``robot.GT_ROW``), the reactions retargeted
+    (``robot.ROW``) and, with an H1 ``tracker``, simulated (``robot.PHYSICS_ROW``).
+    reactors: one (N, T, 22, 3) per seed; window_latency: the planner's window latency row entry
+    (the same plans), copied into the reaction rows."""
+    from eval import robot as ER
+
+    ref = ER.robot_reference(test, iv_every)
+    per_seed = ER.sweep_robot(reactors, test, ref, iv_every, tracker,
+                              compiler_options=compiler_options, progress=progress)
+    rows = {ER.GT_ROW: ref.row, **{n: summarise(v) for n, v in per_seed.items()}}
+    rows[ER.ROW]["robot_ms_per_frame_batch1"] = {
+        "mean": 1000 * ER.retarget_latency(reactors[0][0], test["actor"][0]), "ci95": 0.0}
+    if window_latency is not None:
+        for n in per_seed:
+            rows[n]["window_latency_ms_batch1"] = dict(window_latency)
+    return rows
 
 
 def physics_unavailable(tracker=None, hint: str = "or pass --tracker") -> str | None:
@@ -422,16 +474,22 @@ def _latency_batch1(planner, params, stats, actor, text, has, repeats: int = 20)
 def markdown_table(result: dict) -> str:
     """``humanx eval``'s table: one row per method, the results table's columns
     (``eval.results.COLUMNS``), mean ± 95% half-width."""
-    from eval.results import ARROW, COLUMNS
+    from eval.results import ARROW, COLUMNS, ROBOT_COLUMNS
 
-    head = "| method | " + " | ".join(f"{g}: {lab} {ARROW[d]}" for g, _, lab, d in COLUMNS) + " |"
-    lines = [head, "|" + " --- |" * (len(COLUMNS) + 1)]
+    robot = [c for c in ROBOT_COLUMNS if any(c[1] in r for r in result["rows"].values())]
+    cols = COLUMNS + robot
+    head = "| method | " + " | ".join(f"{g}: {lab} {ARROW[d]}" for g, _, lab, d in cols) + " |"
+    lines = [head, "|" + " --- |" * (len(cols) + 1)]
     for name, row in result["rows"].items():
         cells = []
-        for _, k, _, _ in COLUMNS:
+        for _, k, _, _ in cols:
             v = row.get(k)
             cells.append("-" if v is None else f"{v['mean']:.3g} ± {v['ci95']:.2g}")
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    if robot:
+        from eval.robot import NOTES
+
+        lines += ["", NOTES]
     return "\n".join(lines)
 
 
@@ -439,7 +497,9 @@ def cmd_eval(args):
     result = run_sweep(args.checkpoint, args.evaluator, args.n_clips, args.data_seed,
                        args.frames, args.seeds, args.iv_every, args.max_clips,
                        physics=args.physics, tracker=args.tracker,
-                       replan_every=args.replan_every)
+                       replan_every=args.replan_every,
+                       robot=None if getattr(args, "robot", "human") == "human" else args.robot,
+                       robot_tracker=getattr(args, "robot_tracker", None))
     table = markdown_table(result)
     print(table)
     print(json.dumps(result["config"]), f"({result['seconds']:.0f} s)")

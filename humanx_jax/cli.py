@@ -12,6 +12,10 @@ import sys
 
 from humanx_jax.config import DEFAULT_REPLAN_EVERY
 
+# The reactor bodies of --robot: the simulated person and humanx_jax.robot.ROBOTS (kept literal
+# here so that `humanx --help` imports nothing heavy).
+ROBOT_CHOICES = ("human", "h1")
+
 
 def _lazy(target: str):
     """``module:function`` resolved at call time."""
@@ -88,6 +92,8 @@ def _add_bench(sub):
                    help="the simulated reactor (the tracker + MJX; default: the kinematic plan)")
     p.add_argument("--tracker", default=None, help="with --physics: tracker checkpoint "
                    "(default: the shipped one)")
+    _robot_args(p, "the reactor's body, as `humanx serve --robot` (h1: the plan retargeted "
+                   "onto the Unitree H1 every frame)", None)
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.bench.serve:bench_serve"))
 
@@ -199,6 +205,9 @@ def _add_eval(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int,
                    default=DEFAULT_REPLAN_EVERY, help="physics row: frames between plans")
+    _robot_args(p, "h1: also the kinematic row's reactions on the Unitree H1, physics and "
+                   "interaction metrics on the robot (eval/robot.py)",
+                "adds a row simulated on MJX")
     p.add_argument("--json", default=None, help="write every number as JSON")
     p.add_argument("--report", default=None, help="write DIR/results.md")
     p.set_defaults(func=_lazy("eval.sweep:cmd_eval"))
@@ -224,6 +233,15 @@ def _add_eval(sub):
     t.set_defaults(func=_lazy("eval.table:cmd_eval_table"))
 
 
+def _robot_args(p: argparse.ArgumentParser, robot_help: str, tracker_use: str | None):
+    """--robot (and, unless tracker_use is None, --robot-tracker) of react / eval / serve."""
+    p.add_argument("--robot", choices=ROBOT_CHOICES, default="human", help=robot_help)
+    if tracker_use is not None:
+        p.add_argument("--robot-tracker", dest="robot_tracker", default=None,
+                       help="--robot h1: an H1 tracking policy checkpoint (humanx train tracker "
+                            f"--set tracker.robot=h1); {tracker_use}; none ships yet")
+
+
 def _add_react(sub):
     """``humanx react``: the main job."""
     p = sub.add_parser("react", help="generate the reactor for an actor motion (the main job)")
@@ -244,12 +262,9 @@ def _add_react(sub):
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
-    p.add_argument("--robot", choices=("human", "h1"), default="human",
-                   help="the reactor's body: human (default) or h1 (the Unitree H1: the planned "
-                        "reaction retargeted onto it; kinematic unless --robot-tracker)")
-    p.add_argument("--robot-tracker", dest="robot_tracker", default=None,
-                   help="--robot h1: an H1 tracking policy checkpoint (humanx train tracker "
-                        "--set tracker.robot=h1) to simulate the robot on MJX; none ships yet")
+    _robot_args(p, "the reactor's body: human (default) or h1 (the Unitree H1: the planned "
+                   "reaction retargeted onto it; kinematic unless --robot-tracker)",
+                "simulates the robot on MJX")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 
 
@@ -277,6 +292,9 @@ def _add_serve(sub):
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the actor frames: auto (estimated from the stream, "
                         "default), off, UX,UY,UZ,FLOOR or a JSON file (PROTOCOL.md)")
+    _robot_args(p, "the reactor's body: human (default) or h1 (the Unitree H1: each frame "
+                   "the planned reaction retargeted onto it, kinematic; the frames carry its "
+                   "keypoints and qpos, the viewer draws its links)", None)
     p.set_defaults(func=_lazy("humanx_jax.live.server:cmd_serve"))
 
 

@@ -30,7 +30,10 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    humanoid is at frame n-1 and the actors are those of frame n-1 (as in training, where the
    observation pairs the humanoid with the actor of its own frame); deterministic policy action;
    ``ctrl = pd_targets(qpos[7:], ref[n], action_scale * clip(action))``; ``env_cfg.substeps`` MJX
-   steps (``lax.fori_loop``). The simulated joints are the reactor of frame n (in warm-up the
+   steps (``lax.fori_loop``). With ``env_cfg.clear_margin`` > 0 (the actor-aware tracker) ref[n]
+   is first moved on the ground clear of the real actor (``envs.clearance``; the shift is
+   ``state.shift``), exactly as ``envs.tracking.TrackingEnv`` moves it in training and
+   ``eval.tracking``. The simulated joints are the reactor of frame n (in warm-up the
    humanoid's own standing pose, pelvis at ``humanoid.standing_root_height``).
    ``use_physics=False``: the reactor is the kinematic plan frame (the same code path without the
    tracker; for evaluation against the physics rows).
@@ -231,19 +234,25 @@ class TrackerPhysics:
         """Joint positions (22, 3) of an mjx.Data (forward kinematics of its qpos)."""
         return T.kinematics_of(data, self.scale).joints
 
-    def track(self, tracker_params, data, ref: ML.Frame, actor_obs, pred_obs, fallback):
+    def track(self, tracker_params, data, ref: ML.Frame, actor_obs, pred_obs, fallback, shift):
         """One control step toward ``ref``; resets on failure.
 
         tracker_params: (normalizer, policy, value) of the policy; data: mjx.Data of the
         humanoid at frame n-1; ref: the reference Frame of frame n; actor_obs, pred_obs: (22, 3)
         real and predicted actor joints (world); fallback: (22, 3) the last good reactor pose
-        (finite), whose pelvis ground position and heading a reset stands on.
+        (finite), whose pelvis ground position and heading a reset stands on; shift: (3,) the
+        clearance shift (``envs.clearance``) of frame n-1's reference (zeros when
+        ``env_cfg.clear_margin`` is 0: off).
         Returns (data, joints (22, 3) simulated reactor of frame n, info dict: reset () bool,
-        nonfinite () bool, fell () bool, error () m mean joint distance to ref before a reset).
+        nonfinite () bool, fell () bool, error () m mean joint distance to the (moved) ref
+        before a reset, shift (3,) frame n's clearance shift).
         """
         from humanx_jax.policy import act
 
         cfg = self.env_cfg
+        new_shift = T.clearance_step(cfg, shift, ref.joints, actor_obs, pred_obs,
+                                     jnp.asarray(True))
+        ref = T.shifted(ref, new_shift, (new_shift - shift) / H.CONTROL_DT * cfg.clear_shift_vel)
         sim = T.kinematics_of(data, self.scale)
         obs = T.observation(sim, ref, actor_obs, pred_obs, jnp.asarray(True))
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
@@ -262,7 +271,7 @@ class TrackerPhysics:
         data = _select(fail, safe, data)
         joints = jnp.where(fail, self.joints(safe), joints)
         info = dict(reset=fail, nonfinite=~finite, fell=fell & finite,
-                    error=jnp.where(finite, err, jnp.inf))
+                    error=jnp.where(finite, err, jnp.inf), shift=new_shift)
         return data, joints, info
 
 
@@ -295,6 +304,7 @@ class InteractionState:
     t: jax.Array               # () int32 frames received so far
     events: jax.Array          # () int32 physics resets so far
     rng: jax.Array             # PRNG key; plan i samples with fold_in(rng, i)
+    shift: jax.Array           # (3,) the tracker's clearance shift of frame t-1 (physics)
 
     @property
     def plan_start(self):
@@ -387,7 +397,8 @@ class InteractionSystem:
         return InteractionState(
             actor_hist=rep(a0, h), pred_hist=rep(a0, h), reactor_hist=rep(reactor0, h),
             plan=none, warm_ref=warm_ref, warm_joints=warm, data=data,
-            last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), rng=rng)
+            last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), rng=rng,
+            shift=jnp.zeros(3, jnp.float32))
 
     # ---------------------------------------------------------------- the two halves
     def replan(self, params, state: InteractionState, text_embedding, has_text) -> Plan:
@@ -452,11 +463,12 @@ class InteractionSystem:
         if self.use_physics:
             data, reactor, info = self.physics.track(params["tracker"], state.data, ref,
                                                      state.actor_hist[-1], state.pred_hist[-1],
-                                                     state.last_good)
+                                                     state.last_good, state.shift)
             qpos = data.qpos
-            reset = info["reset"]
+            reset, shift = info["reset"], info["shift"]
         else:
             data, reactor, reset = state.data, plan_joints, jnp.asarray(False)
+            shift = state.shift
             qpos = jnp.zeros(7 + H.NUM_HINGES, jnp.float32)
         good = jnp.all(jnp.isfinite(reactor))
         reactor = jnp.where(good, reactor, state.last_good)
@@ -464,7 +476,7 @@ class InteractionSystem:
         state = state.replace(
             actor_hist=_push(state.actor_hist, actor), pred_hist=_push(state.pred_hist, pred_now),
             reactor_hist=_push(state.reactor_hist, reactor), plan=plan, data=data,
-            last_good=reactor, t=n + 1, events=events)
+            last_good=reactor, t=n + 1, events=events, shift=shift)
         out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
                    qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad,
                    warmup=~has_plan,

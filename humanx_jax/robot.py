@@ -9,12 +9,13 @@ Pipeline (pure functions on host arrays; the JAX work inside is jit-compiled):
    with the scene (``envs.h1_tracking.scene_factor`` / ``scale_actor``: scaled about the
    reactor's first pelvis ground point by the factor of the reactor's pelvis path), so that the
    actor stays at the right distance from the scaled robot.
-2. :func:`simulate` (only with an H1 tracking policy: a ``train/h1_tracker.py`` checkpoint, i.e.
-   ``humanx train tracker --set tracker.robot=h1``): the H1 on MJX
-   (``envs.h1_tracking.H1TrackingEnv`` in evaluation settings) driven by the policy to follow the
-   retargeted reference, the actor in its observation. A robot that falls (mean keypoint
-   distance to the reference above the env's ``eval_threshold``) is put back on the reference at
-   that frame and the frame is counted as a physics event, as the human reactor's path does.
+2. :func:`simulate` (:func:`simulator`: many clips at once; only with an H1 tracking policy: a
+   ``train/h1_tracker.py`` checkpoint, i.e. ``humanx train tracker --set tracker.robot=h1``):
+   the H1 on MJX (``envs.h1_tracking.H1TrackingEnv`` in evaluation settings) driven by the
+   policy to follow the retargeted reference, the actor in its observation. A robot that falls
+   (mean keypoint distance to the reference above the env's ``eval_threshold``) is put back on
+   the reference at that frame and the frame is counted as a physics event, as the human
+   reactor's path does.
 3. Without a policy the robot's reaction *is* the retargeted kinematic qpos: **kinematic robot,
    no H1 tracker shipped** (no trained H1 policy ships yet; GPU training is pending).
 
@@ -105,26 +106,58 @@ def retarget_reaction(reactor, actor, predicted_actor=None, config=None,
     config: ``envs.retarget.RetargetConfig`` (default: its defaults, as the H1 tracker's data).
     -> dict: qpos (T, 26), keypoints (T, K, 3) the robot's, targets (T, K, 3) the scaled human
     keypoints fitted, error (T, K) their distances (m), actor / predicted_actor (T, 22, 3)
-    scaled with the scene, scene_factor, scale (the robot/person height ratio).
+    scaled with the scene, scene_factor, scale (the robot/person height ratio): one clip of
+    :func:`retarget_reactions`.
+    """
+    out = retarget_reactions([reactor], [actor], None if predicted_actor is None
+                             else [predicted_actor], config, names=[name], batch=1)
+    scalars = ("scene_factor", "scale")
+    return {k: float(v[0]) if k in scalars else v[0] for k, v in out.items() if k != "seconds"}
+
+
+def retarget_reactions(reactors, actors, predicted_actors=None, config=None, names=None,
+                       batch: int = 32) -> dict:
+    """Many planned human reactions on the H1 at once, each actor moved with its scene.
+
+    reactors, actors: N clips (T_i, 22, 3) each (or (N, T, 22, 3) arrays), as
+    :func:`retarget_reaction`'s; predicted_actors: optional, the same shapes (default: the
+    actors); names: N names for error messages (default 'reactor i'); batch: clips per
+    jit-compiled vmap call (``envs.h1_tracking.retarget_clips``: a smaller last batch is
+    padded up to it; 32, as the H1 tracker's library builder, shares its compile).
+    -> dict of N-long lists (arrays when the clips are equally long: (N, T, ...)) of
+    :func:`retarget_reaction`'s values, plus ``seconds`` of the retargeting (one compile per
+    padded length and batch size the first time).
     """
     from envs import h1_tracking as HT
     from envs import retarget as RT
 
     config = RT.RetargetConfig() if config is None else config
-    r = check_capture(reactor, name)
-    a = np.asarray(actor, np.float32)
-    p = a if predicted_actor is None else np.asarray(predicted_actor, np.float32)
-    for what, x in (("actor", a), ("predicted actor", p)):
-        if x.shape != r.shape or not np.isfinite(x).all():
-            raise ValueError(f"{what} must be finite {r.shape} like the reactor, got {x.shape}")
-    res = HT.retarget_clips([r], [name], config, batch=1)[0]
-    k = HT.scene_factor(r, config)
-    return dict(qpos=np.asarray(res.qpos, np.float32),
-                keypoints=np.asarray(res.keypoints, np.float32),
-                targets=np.asarray(res.targets, np.float32),
-                error=np.asarray(res.error, np.float32),
-                actor=HT.scale_actor(a, r, k), predicted_actor=HT.scale_actor(p, r, k),
-                scene_factor=float(k), scale=float(res.scale))
+    names = [f"reactor {i}" for i in range(len(reactors))] if names is None else list(names)
+    r = [check_capture(x, n) for x, n in zip(reactors, names)]
+    a = [np.asarray(x, np.float32) for x in actors]
+    p = a if predicted_actors is None else [np.asarray(x, np.float32) for x in predicted_actors]
+    if not (len(a) == len(p) == len(r) == len(names)):
+        raise ValueError(f"{len(r)} reactors, {len(a)} actors, {len(p)} predicted actors, "
+                         f"{len(names)} names: expected one of each per clip")
+    for n, ri, ai, pi in zip(names, r, a, p):
+        for what, x in (("actor", ai), ("predicted actor", pi)):
+            if x.shape != ri.shape or not np.isfinite(x).all():
+                raise ValueError(f"{n}: {what} must be finite {ri.shape} like the reactor, got "
+                                 f"{x.shape}")
+    t0 = time.time()
+    res = HT.retarget_clips(r, names, config, batch=batch)
+    seconds = time.time() - t0
+    k = [HT.scene_factor(ri, config) for ri in r]
+    out = dict(qpos=[np.asarray(x.qpos, np.float32) for x in res],
+               keypoints=[np.asarray(x.keypoints, np.float32) for x in res],
+               targets=[np.asarray(x.targets, np.float32) for x in res],
+               error=[np.asarray(x.error, np.float32) for x in res],
+               actor=[HT.scale_actor(ai, ri, ki) for ai, ri, ki in zip(a, r, k)],
+               predicted_actor=[HT.scale_actor(pi, ri, ki) for pi, ri, ki in zip(p, r, k)],
+               scene_factor=[float(ki) for ki in k], scale=[float(x.scale) for x in res])
+    if len({len(x) for x in r}) == 1:
+        out = {key: np.asarray(v, np.float32) for key, v in out.items()}
+    return {**out, "seconds": seconds}
 
 
 # --------------------------------------------------------------------------------------------
@@ -168,17 +201,24 @@ def tracker_env_config(tracker):
                            "absent_prob": 0.0, "eval_mode": True, "restart_on_done": False})
 
 
-def simulate(reactor, actor, tracker, predicted_actor=None, config=None, seed: int = 0,
-             compiler_options=None) -> dict:
-    """The H1 on MJX following the retargeted reaction with a tracking policy.
+def simulator(tracker, clips: int, frames: int, config=None, compiler_options=None):
+    """The H1 on MJX following retargeted reactions with a tracking policy, many clips at once.
 
-    reactor, actor, predicted_actor, config: as :func:`retarget_reaction` (the reference library
-    is ``envs.h1_tracking.build`` of them: the same retargeting and scene scaling);
-    tracker: a loaded H1 tracker (:func:`load_robot_tracker`); compiler_options: XLA options of
-    the one compile (tests pass ``{"xla_backend_optimization_level": "0"}``).
-    -> dict: qpos (T, 26) simulated (frame 0 = the reference's), reference_qpos (T, 26),
-    events (E,) frames where a fallen robot was reset onto the reference, seconds (incl. compile).
+    tracker: a loaded H1 tracker (:func:`load_robot_tracker`); clips, frames: the batch size N
+    and clip length T it runs (static); config: ``envs.retarget.RetargetConfig``;
+    compiler_options: XLA options of the one compile (tests pass
+    ``{"xla_backend_optimization_level": "0"}``).
+    -> ``run(reactors, actors, predicted_actors=None, seed=0)``: reactors, actors,
+    predicted_actors (N, T, 22, 3) as :func:`retarget_reaction`'s (the reference library is
+    ``envs.h1_tracking.build`` of them: the same retargeting and scene scaling); returns dict:
+    qpos (N, T, 26) simulated (frame 0 = the reference's), reference_qpos (N, T, 26), fell
+    (N, T) bool, the frames where a fallen robot was reset onto the reference, seconds of the
+    rollout (compile excluded). The rollout (``vmap`` over the clips of one ``lax.scan`` over
+    frames) is compiled on the first call, with the library as an argument, so later calls
+    with other reactions reuse it.
     """
+    import copy
+
     import jax
     import jax.numpy as jnp
 
@@ -186,31 +226,70 @@ def simulate(reactor, actor, tracker, predicted_actor=None, config=None, seed: i
     from envs import retarget as RT
 
     config = RT.RetargetConfig() if config is None else config
-    r = check_capture(reactor, "reactor")
-    lib = HT.build([r], [np.asarray(actor, np.float32)], ["reaction"],
-                   None if predicted_actor is None else [predicted_actor], config)
-    env = HT.H1TrackingEnv(lib, tracker_env_config(tracker))
-    T = lib.num_frames
+    env_config = tracker_env_config(tracker)
+    N, T = int(clips), int(frames)
+    state: dict = {}
 
-    def rollout(params, rng):
-        s0 = env.reset_to(rng, 0, 0)
+    def rollout(params, env, rng, clip):
+        s0 = env.reset_to(rng, clip, 0)
 
         def body(s, _):
             s1 = env.step(s, tracker.act(params, s.obs))
             fell = (s1.metrics["fail"] > 0) & (s1.info["t"] < T - 1)
-            back = env.reset_to(s1.info["rng"], 0, s1.info["t"])
+            back = env.reset_to(s1.info["rng"], clip, s1.info["t"])
             s2 = jax.tree.map(lambda b, x: jnp.where(fell, b, x), back, s1)
             return s2, (s2.pipeline_state.qpos, fell)
 
         _, (q, fell) = jax.lax.scan(body, s0, None, length=T - 1)
-        return jnp.concatenate([s0.pipeline_state.qpos[None], q]), fell
+        return (jnp.concatenate([s0.pipeline_state.qpos[None], q]),
+                jnp.concatenate([jnp.zeros((1,), bool), fell]))
 
+    def batch(params, lib, keys):
+        env = copy.copy(state["env"])     # the compiled env reads the library given here
+        env.lib = lib
+        if N == 1:     # no vmap of one: it compiled slower (93 s against 71 s, loaded CPU)
+            return jax.tree.map(lambda x: x[None], rollout(params, env, keys[0], 0))
+        return jax.vmap(lambda k, c: rollout(params, env, k, c))(keys, jnp.arange(N))
+
+    def run(reactors, actors, predicted_actors=None, seed: int = 0) -> dict:
+        r = [check_capture(x, f"reactor {i}") for i, x in enumerate(reactors)]
+        if len(r) != N or any(len(x) != T for x in r):
+            raise ValueError(f"robot.simulator: compiled for {N} clips of {T} frames, got "
+                             f"{[len(x) for x in r]}")
+        lib = HT.build(r, [np.asarray(a, np.float32) for a in actors],
+                       [f"reaction {i}" for i in range(N)],
+                       None if predicted_actors is None else list(predicted_actors), config)
+        key = jax.random.PRNGKey(seed)
+        keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(N))
+        if "fn" not in state:
+            state["env"] = HT.H1TrackingEnv(lib, env_config)
+            state["fn"] = jax.jit(batch).lower(tracker.params, lib, keys).compile(
+                compiler_options)
+        t0 = time.time()
+        qpos, fell = jax.device_get(state["fn"](tracker.params, lib, keys))
+        return dict(qpos=np.asarray(qpos, np.float32),
+                    reference_qpos=np.asarray(lib.qpos, np.float32).reshape(N, T, -1),
+                    fell=np.asarray(fell), seconds=time.time() - t0)
+
+    return run
+
+
+def simulate(reactor, actor, tracker, predicted_actor=None, config=None, seed: int = 0,
+             compiler_options=None) -> dict:
+    """The H1 on MJX following the retargeted reaction with a tracking policy: one clip of
+    :func:`simulator`.
+
+    reactor, actor, predicted_actor, config: as :func:`retarget_reaction`; tracker: a loaded
+    H1 tracker (:func:`load_robot_tracker`); compiler_options: as :func:`simulator`'s.
+    -> dict: qpos (T, 26) simulated (frame 0 = the reference's), reference_qpos (T, 26),
+    events (E,) frames where a fallen robot was reset onto the reference, seconds (incl. compile).
+    """
     t0 = time.time()
-    key = jax.random.PRNGKey(seed)
-    fn = jax.jit(rollout).lower(tracker.params, key).compile(compiler_options)
-    qpos, fell = jax.device_get(fn(tracker.params, key))
-    return dict(qpos=np.asarray(qpos, np.float32), reference_qpos=np.asarray(lib.qpos, np.float32),
-                events=(np.nonzero(np.asarray(fell))[0] + 1).astype(np.int64),
+    r = check_capture(reactor, "reactor")
+    run = simulator(tracker, 1, len(r), config, compiler_options)
+    out = run([r], [actor], None if predicted_actor is None else [predicted_actor], seed)
+    return dict(qpos=out["qpos"][0], reference_qpos=out["reference_qpos"][0],
+                events=np.nonzero(out["fell"][0])[0].astype(np.int64),
                 seconds=time.time() - t0)
 
 

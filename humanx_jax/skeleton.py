@@ -231,3 +231,46 @@ def warmup_pose(actor_frame, scale: float = 1.0, distance: float = WARMUP_DISTAN
     sweep. Traceable (jit/vmap); returns a JAX array (22, 3)."""
     xy, yaw = warmup_placement(actor_frame, distance)
     return standing_pose_jnp(xy, yaw, scale)
+
+
+# ----------------------------------------------------------------------------------------------
+# The capsule body: one capsule per bone parent -> child (named by the child joint) plus a head
+# sphere. Capsule k spans ``J[a] + s * (J[b] - J[a])`` for s in [sa, sb]; sa == sb is a sphere.
+# Radii in metres for an adult (standing height ~1.7 m); torso capsules overlap each other, which
+# does not matter because a point counts once however many capsules of one body contain it.
+_BONE_RADIUS = {
+    "L_hip": 0.09, "R_hip": 0.09,             # pelvis -> hip: the pelvis / buttocks
+    "spine1": 0.11, "spine2": 0.11, "spine3": 0.11,   # lower and mid torso
+    "L_knee": 0.07, "R_knee": 0.07,           # thighs
+    "L_ankle": 0.05, "R_ankle": 0.05,         # shins
+    "L_foot": 0.04, "R_foot": 0.04,           # feet (ankle -> ball)
+    "neck": 0.07,                             # spine3 -> neck: upper chest
+    "L_collar": 0.07, "R_collar": 0.07,       # spine3 -> collar: upper chest, sideways
+    "head": 0.05,                             # neck -> head joint: the neck
+    "L_shoulder": 0.05, "R_shoulder": 0.05,   # collar -> shoulder
+    "L_elbow": 0.045, "R_elbow": 0.045,       # upper arms
+    "L_wrist": 0.04, "R_wrist": 0.04,         # forearms (no hand joints in SMPL-22)
+}
+HEAD_RADIUS = 0.10
+HEAD_CENTRE = 1.3   # head sphere centre: neck + 1.3 * (head - neck), i.e. above the head joint
+_NAMES = tuple(n for n in JOINT_INDEX if n != "pelvis")
+CAPSULE_NAMES: tuple[str, ...] = _NAMES + ("head_sphere",)
+# (a, b, sa, sb) per capsule; 22 capsules: bones of joints 1..21, then the head sphere.
+CAPSULES = np.array(
+    [[PARENTS[j], j, 0.0, 1.0] for j in range(1, NUM_JOINTS)]
+    + [[JOINT_INDEX["neck"], JOINT_INDEX["head"], HEAD_CENTRE, HEAD_CENTRE]], np.float32)
+BODY_RADII = np.array([_BONE_RADIUS[n] for n in _NAMES] + [HEAD_RADIUS], np.float32)
+
+
+def body_capsules(joints):
+    """Capsule segments of the SMPL-22 body. joints: (..., 22, 3) -> (..., 22, 2, 3) endpoints
+    in the order of :data:`CAPSULE_NAMES` (radii: :data:`BODY_RADII`)."""
+    j = jnp.asarray(joints)
+    if j.ndim < 2 or j.shape[-2:] != (NUM_JOINTS, 3):
+        raise ValueError(f"body_capsules: expected joints of shape (..., {NUM_JOINTS}, 3), "
+                         f"got {tuple(j.shape)}")
+    a = j[..., CAPSULES[:, 0].astype(np.int32), :]
+    b = j[..., CAPSULES[:, 1].astype(np.int32), :]
+    sa = jnp.asarray(CAPSULES[:, 2:3])
+    sb = jnp.asarray(CAPSULES[:, 3:4])
+    return jnp.stack([a + sa * (b - a), a + sb * (b - a)], axis=-2)

@@ -7,7 +7,9 @@ tick) p50/p99, end-to-end latency (arrival of an actor frame at the server -> em
 reactor frame of the tick that consumed it; and the client's own send -> receive of that frame,
 which adds both network hops and the JSON work), plan time and plan latency, frames dropped or
 late in the loop, frame-number gaps seen by the client, and the process RSS sampled every
-second (start / end / max).
+second (start / end / max). With ``--robot h1`` the loop also retargets every reactor frame onto
+the H1 (``live.robot``; its IK step is inside the frame time) and the robot's keypoint error
+(mean distance to the scaled reactor's keypoints) is reported.
 """
 
 from __future__ import annotations
@@ -37,10 +39,11 @@ def _pct(v, q):
 
 def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpoint=None,
               replan_every: int = DEFAULT_REPLAN_EVERY, seed: int = 0, log=print,
-              tracker=None) -> dict:
+              tracker=None, robot=None, online=None) -> dict:
     """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping); ``tracker``: a
-    ``live.physics.LiveTracker`` for the simulated reactor (None: the kinematic plan).
-    -> figures."""
+    ``live.physics.LiveTracker`` for the simulated reactor (None: the kinematic plan);
+    ``robot``: a ``live.robot.LiveRobot`` (None: the human reactor); ``online``: an
+    ``OnlinePlanner`` already loaded (default: ``checkpoint``'s, loaded here). -> figures."""
     from websockets.sync.client import connect
 
     from humanx_jax.live.loop import LiveLoop, LoopConfig, single_threaded_kernels
@@ -50,16 +53,17 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
 
     single = single_threaded_kernels()   # as `humanx serve` does (before any JAX computation)
     joints = np.asarray(joints, np.float32)
-    online, _ = load_online_planner(checkpoint, seed)
+    if online is None:
+        online, _ = load_online_planner(checkpoint, seed)
     live = LiveLoop(online, StreamSource(), tracker=tracker, prompt=prompt,
-                    config=LoopConfig(replan_every=replan_every))
+                    config=LoopConfig(replan_every=replan_every), robot=robot)
     log("compiling the planner ...")
     live.warm_up()
     th = start_in_thread(LiveServer(live))
     msgs = [json.dumps({"type": "actor", "t": 0.0, "joints": np.round(j, 4).tolist()})
             for j in joints]
     sent: dict[float, float] = {}
-    frame_ms, latency, client_latency, plan_ms, ns = [], [], [], [], []
+    frame_ms, latency, client_latency, plan_ms, ns, robot_err = [], [], [], [], [], []
     rss = [(0.0, rss_mb())]
     stop = threading.Event()
     errors: list = []
@@ -78,6 +82,8 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
                 if m["type"] != "frame":
                     continue
                 ns.append(m["n"])
+                if m.get("robot"):
+                    robot_err.append(m["robot"]["error"])
                 s = m["stats"]
                 if s.get("frame_ms_prev") is not None:
                     frame_ms.append(s["frame_ms_prev"])
@@ -141,6 +147,11 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
         "rss_mb_max": max(r for _, r in rss),
         "rss_mb_second_half_range": (max(half) - min(half)) if half else float("nan"),
         "single_threaded_kernels": single, "stepper": live.stepper_name,
+        "robot": None if robot is None else robot.name,
+        "robot_frames": len(robot_err),
+        "robot_keypoint_error_mm_p50": 1000 * _pct(robot_err, 50),
+        "robot_keypoint_error_mm_p99": 1000 * _pct(robot_err, 99),
+        "robot_nan": stats.get("robot_nan", 0),
     }
 
 
@@ -155,6 +166,10 @@ def bench_serve(args):
     prompt = args.text if getattr(args, "text", None) is not None else src.text
     print(f"bench serve: {args.seconds:g} s fed at 30 Hz from {src.describe()}; prompt {prompt!r}",
           flush=True)
+    from humanx_jax.live.robot import robot_for
+
+    robot = robot_for(getattr(args, "robot", None), getattr(args, "physics", False),
+                      getattr(args, "tracker", None))
     tracker = None
     if getattr(args, "physics", False):
         from humanx_jax.live.physics import tracker_for
@@ -162,7 +177,7 @@ def bench_serve(args):
         tracker = tracker_for(True, getattr(args, "tracker", None))
     res = run_bench(src.joints, args.seconds, prompt, getattr(args, "checkpoint", None),
                     getattr(args, "replan_every", DEFAULT_REPLAN_EVERY),
-                    log=lambda *a: print(*a, flush=True), tracker=tracker)
+                    log=lambda *a: print(*a, flush=True), tracker=tracker, robot=robot)
     if getattr(args, "json", False):
         print(json.dumps(res))
         return 0
@@ -187,6 +202,11 @@ def bench_serve(args):
     print(f"memory (RSS)          start {res['rss_mb_start']:.0f} MiB, "
           f"end {res['rss_mb_end']:.0f} MiB, max {res['rss_mb_max']:.0f} MiB "
           f"(second-half range {res['rss_mb_second_half_range']:.1f} MiB)")
+    if robot is not None:
+        print(f"robot                 {res['robot']} (kinematic, one IK step per frame): "
+              f"keypoint error p50 {res['robot_keypoint_error_mm_p50']:.1f} mm, "
+              f"p99 {res['robot_keypoint_error_mm_p99']:.1f} mm over {res['robot_frames']} "
+              f"frames, {res['robot_nan']} non-finite solves")
     print("targets (30 Hz, p99 < 33 ms, median latency < 50 ms, no drops): "
           + ("met" if ok else "NOT met"))
     return 0

@@ -3,7 +3,8 @@
 Two kinds of function live here:
 
 * array functions used as training features or evaluation metrics (:func:`foot_contacts`,
-  :func:`foot_skating`, :func:`y_up_to_z_up`, :func:`rotate_frame_quat`) are written with
+  :func:`foot_skating` and their any-body forms :func:`point_contacts`, :func:`point_skating`,
+  :func:`y_up_to_z_up`, :func:`rotate_frame_quat`) are written with
   ``jax.numpy`` so they also run inside ``jit``/``vmap``; they take NumPy input too;
 * loader-side clean-up (:func:`fill_nan_gaps`, :func:`complete_range`,
   :func:`repair_discontinuities`, :func:`resample`, :func:`align_floor`, :func:`center_xy`,
@@ -52,14 +53,28 @@ def foot_contacts(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 
     joints: (..., T, 22, 3) world positions, Z up, floor at z=0.
     height: (ankle, foot) height thresholds in metres; speed: m/s threshold.
     A foot joint is in contact when it is below its height threshold and its speed (backward
-    difference; frame 0 uses the forward one) is below ``speed``.
+    difference; frame 0 uses the forward one) is below ``speed`` (:func:`point_contacts` of the
+    four foot joints).
     Returns (..., T, 4) float32 for (L_ankle, L_foot, R_ankle, R_foot).
     """
-    j = jnp.asarray(joints)[..., jnp.array(FOOT_JOINTS), :]
+    feet = jnp.asarray(joints)[..., jnp.array(FOOT_JOINTS), :]
+    return point_contacts(feet, fps, (height[0], height[1], height[0], height[1]), speed)
+
+
+def point_contacts(points, fps: float = FPS, height=(0.12, 0.06, 0.12, 0.06),
+                   speed: float = 0.5):
+    """Binary contact labels of P foot points (any body: the person's foot joints, a robot's).
+
+    points: (..., T, P, 3) world positions, Z up, floor at z=0; height: (P,) height thresholds
+    in metres; speed: m/s threshold. A point is in contact when it is below its threshold and
+    its speed (backward difference; frame 0 uses the forward one) is below ``speed``.
+    Returns (..., T, P) float32.
+    """
+    j = jnp.asarray(points)
     vel = jnp.diff(j, axis=-3) * fps
     vel = jnp.concatenate([vel[..., :1, :, :], vel], axis=-3)
     spd = jnp.linalg.norm(vel, axis=-1)
-    thr = jnp.array([height[0], height[1], height[0], height[1]], j.dtype)
+    thr = jnp.asarray(height, j.dtype)
     return ((j[..., 2] < thr) & (spd < speed)).astype(jnp.float32)
 
 
@@ -70,14 +85,24 @@ def foot_skating(joints, fps: float = FPS, height=(0.12, 0.06), speed: float = 0
     Contact labels come from :func:`foot_contacts` (same ``fps``, ``height``, ``speed``). For every
     frame t >= 1 and foot joint f (L_ankle, L_foot, R_ankle, R_foot) in contact at t, the slide is
     the xy distance the joint moved from frame t-1 to t; the result is the mean over all such
-    (frame, joint) pairs, 0 when there is no contact. Callers report it in millimetres.
+    (frame, joint) pairs, 0 when there is no contact (:func:`point_skating` of the four foot
+    joints). Callers report it in millimetres.
     Pure ``jax.numpy``: usable under ``jit``/``vmap`` as an evaluation metric.
     Returns (...,) float32.
     """
-    j = jnp.asarray(joints, jnp.float32)
-    c = foot_contacts(j, fps, height, speed)[..., 1:, :]                      # (..., T-1, 4)
-    f = j[..., jnp.array(FOOT_JOINTS), :2]                                     # (..., T, 4, 2)
-    slide = jnp.linalg.norm(f[..., 1:, :, :] - f[..., :-1, :, :], axis=-1)    # (..., T-1, 4)
+    feet = jnp.asarray(joints, jnp.float32)[..., jnp.array(FOOT_JOINTS), :]
+    return point_skating(feet, fps, (height[0], height[1], height[0], height[1]), speed)
+
+
+def point_skating(points, fps: float = FPS, height=(0.12, 0.06, 0.12, 0.06),
+                  speed: float = 0.5):
+    """Skating of P foot points: mean xy slide from the previous frame per (frame t >= 1, point
+    in contact at t) (contact: :func:`point_contacts`), 0 when there is no contact; metres.
+    points: (..., T, P, 3), T >= 2; height: (P,) m. Returns (...,) float32."""
+    j = jnp.asarray(points, jnp.float32)
+    c = point_contacts(j, fps, height, speed)[..., 1:, :]                     # (..., T-1, P)
+    f = j[..., :2]                                                             # (..., T, P, 2)
+    slide = jnp.linalg.norm(f[..., 1:, :, :] - f[..., :-1, :, :], axis=-1)    # (..., T-1, P)
     n = jnp.sum(c, axis=(-2, -1))
     return jnp.sum(c * slide, axis=(-2, -1)) / jnp.maximum(n, 1.0)
 

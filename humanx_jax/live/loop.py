@@ -21,6 +21,11 @@ With the planner run at the batch step's frames (``plan_once`` before the tick o
 h + i * replan_every) the live reactor is the batch rollout's (tests/test_live_interaction.py).
 Before h actor frames exist the reactor is the warm-up pose (``skeleton.warmup_pose``).
 
+With a robot (``serve --robot h1``; ``live.robot.LiveRobot``) every tick also puts the tick's
+reactor frame on the robot (``live.robot.robot_step``: one warm-started IK step, jit-compiled
+once) and the frame carries it in ``robot`` (PROTOCOL.md); the reactor is then the kinematic
+plan (no human tracker).
+
 Nothing in the loop can emit NaN: ``track_frame`` holds the last good reactor and replaces a
 non-finite plan by a hold (``plan_nan`` in the statistics), and the loop replaces a non-finite
 frame (a fault) by the last good reactor frame (``stepper_nan``).
@@ -125,14 +130,19 @@ class LiveLoop:
     | None``); ``tracker``: a ``live.physics.LiveTracker`` (the tracker + MJX; None: the
     kinematic plan is the reactor); ``on_frame(frame: dict, text: str)`` is called from the loop
     thread for every frame (``text`` is the frame as JSON); compiler_options: for ``jax.jit`` of
-    the loop's functions (default: the tracker's)."""
+    the loop's functions (default: the tracker's); ``robot``: a ``live.robot.LiveRobot`` to put
+    each reactor frame on (None: the human reactor only; not with a tracker)."""
 
     def __init__(self, online, source, tracker=None, prompt: str | None = None,
                  config: LoopConfig | None = None,
                  on_frame: Callable[[dict, str], None] | None = None,
-                 compiler_options: dict | None = None):
+                 compiler_options: dict | None = None, robot=None):
+        if robot is not None and tracker is not None:
+            raise ValueError(f"the {robot.name} robot follows the kinematic plan: no human "
+                             "tracker with a robot")
         self.online, self.source = online, source
         self.tracker = tracker
+        self.robot = robot
         self.cfg = config or LoopConfig()
         self.on_frame = on_frame
         self.h, self.k = online.h, online.k
@@ -177,6 +187,10 @@ class LiveLoop:
             self.counts = {"frames": 0, "late": 0, "dropped": 0, "plans": 0, "plan_exhausted": 0,
                            "plan_nan": 0, "stepper_nan": 0, "actor_repeats": 0, "plan_errors": 0,
                            "physics_resets": 0}
+            if self.robot is not None:
+                self.counts["robot_nan"] = 0
+            self.robot_track = None    # live.robot.RobotTrack of this interaction
+            self.last_robot: dict | None = None
             self.last_error: str | None = None
 
     def restart(self):
@@ -186,6 +200,7 @@ class LiveLoop:
         A plan still being computed for the old interaction is discarded (``generation``)."""
         with self._lock:
             self.state = self.plan = self._info = None
+            self.robot_track = None
             self._plan_age, self._t = None, 0
             self.next_plan_at = 0
             self.generation += 1
@@ -212,6 +227,8 @@ class LiveLoop:
         plan = self._replan(self.params, st, *self._text(self.prompt))
         st, out = self._track(self.params, st, plan, a)
         jax.block_until_ready(out)
+        if self.robot is not None:
+            self.robot.warm_up(np.asarray(out["reactor"], np.float32))
         if self.prompt:
             self._text(None)
 
@@ -279,6 +296,23 @@ class LiveLoop:
             self.counts["physics_resets"] += 1
         return np.asarray(out["reactor"], np.float32), None if age < 0 else min(age, self.k - 1)
 
+    def _robot_frame(self, reactor: np.ndarray, actor: np.ndarray) -> None:
+        """Put this tick's reactor frame (22, 3) on the robot (lock held): ``last_robot``
+        becomes the frame's ``robot`` object (arrays; kept as it was on a fault). The
+        interaction's robot starts at its first frame."""
+        from humanx_jax.live.robot import RobotTrack
+
+        try:
+            if self.robot_track is None:
+                self.robot_track = RobotTrack(self.robot, reactor)
+            frame, bad = self.robot_track.step(reactor, actor)
+        except Exception as e:  # a robot fault must not kill the live loop
+            self.last_error = f"robot: {type(e).__name__}: {e}"
+            return
+        if bad:
+            self.counts["robot_nan"] += 1
+        self.last_robot = frame
+
     def tick(self, now: float | None = None) -> dict:
         """One frame: read the actor, step the reactor, record, emit. -> the frame dict."""
         t_work = time.perf_counter()
@@ -297,6 +331,8 @@ class LiveLoop:
                 self._arrival = sample.arrival
                 self.last_reactor = reactor
                 self.n = n + 1
+                if self.robot is not None:
+                    self._robot_frame(reactor, actor)
             emit = time.perf_counter()
             new_actor = sample is not None and sample.seq != self.last_seq
             latency = None
@@ -320,9 +356,12 @@ class LiveLoop:
             stats["latency_ms"] = latency
             stats["frame_ms_prev"] = self._work[-1] if self._work else None
             prompt = self.prompt
+            robot = self.last_robot
         frame = {"type": "frame", "n": n, "actor": actor, "reactor": reactor,
                  "actor_t": None if sample is None else sample.t,
                  "plan_frame": plan_i, "prompt": prompt, "stats": stats}
+        if self.robot is not None:
+            frame["robot"] = robot
         text = frame_json(frame)
         if self.on_frame is not None:
             self.on_frame(frame, text)
@@ -343,6 +382,7 @@ class LiveLoop:
             "actor_age_ms": None if age is None else 1000 * age,
             "actor_stale": age is None or age > self.cfg.stale_after,
             "stepper": self.stepper_name, **self.counts,
+            **({} if self.robot is None else {"robot": self.robot.name}),
             "source": dict(getattr(self.source, "stats", {})),
         }
         cal = getattr(self.source, "calibrator", None)
@@ -409,9 +449,13 @@ def _round(x) -> list | None:
 
 
 def frame_json(frame: dict) -> str:
-    """A frame dict (arrays (22, 3)) -> its JSON text (coordinates rounded to 0.1 mm)."""
+    """A frame dict (arrays (22, 3); a ``robot`` object of arrays) -> its JSON text
+    (coordinates rounded to 0.1 mm)."""
     out = dict(frame)
     out["actor"], out["reactor"] = _round(frame["actor"]), _round(frame["reactor"])
+    if frame.get("robot") is not None:   # arrays as lists, numbers rounded (PROTOCOL.md)
+        out["robot"] = {k: _round(v) if np.ndim(v) else round(float(v), 5)
+                        for k, v in frame["robot"].items()}
     stats = {k: (round(v, 3) if isinstance(v, float) else v) for k, v in frame["stats"].items()}
     out["stats"] = stats
     return json.dumps(out, allow_nan=False)

@@ -142,6 +142,7 @@ class LiveServer:
         cal = getattr(self.live.source, "calibrator", None)
         hello.update(client_id=c.id, prompt=self.live.prompt, source=self.source_name,
                      accepts_actor=self.stream is not None, stepper=self.live.stepper_name,
+                     robot=None if self.live.robot is None else self.live.robot.describe(),
                      calibration=None if cal is None else cal.snapshot(full=True))
         await ws.send(json.dumps(hello))
         self.clients.add(c)
@@ -324,12 +325,16 @@ def cmd_serve(args):
     calibration = parse_setting(getattr(args, "calibration", None) or "auto")
     source = make_source(args.actor, getattr(args, "fps", None), calibration)
     prompt = args.text if args.text is not None else getattr(source, "text", None)
-    online, _ = load_online_planner(args.checkpoint, args.seed)
     from humanx_jax.live.physics import tracker_for
+    from humanx_jax.live.robot import robot_for
 
-    tracker = tracker_for(getattr(args, "physics", None), getattr(args, "tracker", None))
+    robot = robot_for(getattr(args, "robot", None), getattr(args, "physics", None),
+                      getattr(args, "tracker", None))
+    online, _ = load_online_planner(args.checkpoint, args.seed)
+    tracker = None if robot is not None else tracker_for(getattr(args, "physics", None),
+                                                         getattr(args, "tracker", None))
     live = LiveLoop(online, source, tracker=tracker, prompt=prompt,
-                    config=LoopConfig(replan_every=args.replan_every))
+                    config=LoopConfig(replan_every=args.replan_every), robot=robot)
     print("compiling the planner and the frame function (once, ~10 s; ~1 min with physics) ...",
           flush=True)
     t0 = time.time()
