@@ -20,8 +20,8 @@ its capsule body ``margin`` clear of the actor's, and the tracker follows the mo
   planner predicted one (a handshake, a hug) leaves the plan's contact alone.
 - **Smooth.** The applied shift moves toward the needed one by at most ``speed / 30`` m per
   control step, and back toward a smaller one by at most ``release / 30`` (it starts at the
-  needed one on a reset), so the reference never jumps; the moved reference's velocities include
-  the shift's, so that what the tracker sees is one consistent motion.
+  needed one on a reset), so the reference never jumps. Only positions move: the reference's
+  velocities stay the plan's (with the shift's velocity added the shipped policy fell more).
 
 Pure functions of arrays; jit/vmap freely. ``envs.tracking.TrackingEnv`` (training and
 ``eval.tracking``) and ``humanx_jax.interaction.TrackerPhysics`` (``react``, ``serve``, ``eval``)

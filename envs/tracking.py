@@ -232,7 +232,6 @@ class EnvConfig:
     clear_margin: float = 0.0           # m
     clear_speed: float = 1.5            # m/s
     clear_release: float = 0.3          # m/s, back toward a smaller shift
-    clear_shift_vel: float = 0.0        # 1: the moved reference's velocities include the shift's
     clear_gate: tuple = (0.1, 0.3)      # w
     clear_w_distance: float = 0.5       # m
 
@@ -489,13 +488,11 @@ def failed(joints, ref_joints, cfg: EnvConfig, w=0.0):
     return jnp.any(dist > limit[..., None], -1)
 
 
-def shifted(fr: ML.Frame, shift, shift_vel=None) -> ML.Frame:
-    """The frame moved on the ground by ``shift`` (3,) m, moving at ``shift_vel`` (3,) m/s (its
-    joint and root velocities get it; rotations unchanged)."""
-    if shift_vel is None:
-        return fr.replace(joints=fr.joints + shift)
-    return fr.replace(joints=fr.joints + shift, joint_vel=fr.joint_vel + shift_vel,
-                      root_vel=fr.root_vel + shift_vel)
+def shifted(fr: ML.Frame, shift) -> ML.Frame:
+    """The frame moved on the ground by ``shift`` (3,) m: its joint positions (velocities and
+    rotations unchanged: giving the reference the shift's velocity made the shipped policy fall,
+    benchmarks/NOTES.md, session 20)."""
+    return fr.replace(joints=fr.joints + shift)
 
 
 def clearance_target(cfg: EnvConfig, ref_joints, real, pred, present):
@@ -511,7 +508,7 @@ def clearance_target(cfg: EnvConfig, ref_joints, real, pred, present):
 
 def clearance_step(cfg: EnvConfig, prev, ref_joints, real, pred, present):
     """The applied shift (3,) one control step on: prev (3,) moved toward clearance_target by
-    at most cfg.clear_speed * CONTROL_DT."""
+    at most cfg.clear_speed * CONTROL_DT (cfg.clear_release * CONTROL_DT toward a smaller one)."""
     if cfg.clear_margin <= 0:   # static
         return prev
     target = clearance_target(cfg, ref_joints, real, pred, present)
@@ -631,7 +628,7 @@ class TrackingEnv(brax_base.Env):
             sim = kinematics_of(data, cfg.scale)
             sim = Kinematics(sim.joints, sim.quats, fr.joint_vel, fr.joint_angvel)
         obs, info = self._obs({**info, "shift": shift0}, sim, real, pred, present)
-        info = {**info, "shift_first": info["shift"], "shift_vel_first": info["shift_vel"]}
+        info = {**info, "shift_first": info["shift"]}
         zero = jnp.zeros(())
         metrics = dict(tracking_error_mm=1000.0 * jnp.mean(jnp.linalg.norm(sim.joints - fr.joints,
                                                                            axis=-1)),
@@ -646,9 +643,8 @@ class TrackingEnv(brax_base.Env):
         goal). info["shift"] comes in as frame t's; real, pred: (22, 3) observed actors at t."""
         goal = ML.frame(self.lib, info["clip"], info["t"] + 1)
         shift = clearance_step(self.cfg, info["shift"], goal.joints, real, pred, present)
-        vel = (shift - info["shift"]) / H.CONTROL_DT * self.cfg.clear_shift_vel
-        obs = observation(sim, shifted(goal, shift, vel), real, pred, present)
-        return obs, {**info, "shift": shift, "shift_vel": vel}
+        obs = observation(sim, shifted(goal, shift), real, pred, present)
+        return obs, {**info, "shift": shift}
 
     def reset(self, rng) -> brax_base.State:
         k1, k2 = jax.random.split(rng)
@@ -659,7 +655,7 @@ class TrackingEnv(brax_base.Env):
     def step(self, state: brax_base.State, action) -> brax_base.State:
         cfg, lib, info = self.cfg, self.lib, state.info
         t = info["t"] + 1
-        ref = shifted(ML.frame(lib, info["clip"], t), info["shift"], info["shift_vel"])
+        ref = shifted(ML.frame(lib, info["clip"], t), info["shift"])
         data = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         data = data.replace(ctrl=control(cfg, data, ref, action))
@@ -697,8 +693,7 @@ class TrackingEnv(brax_base.Env):
             info = {**info, "t": jnp.where(ends, info["start"], t),
                     "success": jnp.where(ends, 1.0, info["success"]).astype(jnp.float32),
                     "prev_action": jnp.where(ends, 0.0, action),
-                    "shift": jnp.where(ends, info["shift_first"], info["shift"]),
-                    "shift_vel": jnp.where(ends, info["shift_vel_first"], info["shift_vel"])}
+                    "shift": jnp.where(ends, info["shift_first"], info["shift"])}
         else:
             info = {**info, "prev_action": action}
         reward = jnp.where(finite, reward, 0.0)

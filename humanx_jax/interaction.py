@@ -252,7 +252,7 @@ class TrackerPhysics:
         cfg = self.env_cfg
         new_shift = T.clearance_step(cfg, shift, ref.joints, actor_obs, pred_obs,
                                      jnp.asarray(True))
-        ref = T.shifted(ref, new_shift, (new_shift - shift) / H.CONTROL_DT * cfg.clear_shift_vel)
+        ref = T.shifted(ref, new_shift)
         sim = T.kinematics_of(data, self.scale)
         obs = T.observation(sim, ref, actor_obs, pred_obs, jnp.asarray(True))
         obs = jnp.where(jnp.isfinite(obs), obs, 0.0)
