@@ -44,6 +44,11 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
    flags it and ``state.events`` counts it. The output is never NaN (a non-finite actor frame is
    replaced by the previous one and flagged ``actor_bad``).
 5. Append the actor, the predicted actor and the reactor of frame n to the histories.
+6. **Robot** (``InteractionSystem(robot=humanx_jax.robot.RobotReactor())``, kinematic only): the
+   reactor of frame n is put on the Unitree H1 by one warm-started IK step (the scene fixed at
+   the interaction's first frame; ``RobotReactor``), inside the same compiled step; the outputs
+   ``robot_qpos``, ``robot_keypoints``, ``robot_actor`` (the actor in the robot's scene) and
+   ``robot_error``. ``humanx serve --robot h1`` is this step at 30 Hz.
 
 Batched rollouts for sweeps: :meth:`InteractionSystem.rollout` runs B interactions of T frames
 (``lax.scan`` over frames of ``jax.vmap(step)`` over interactions). The frame counter and the
@@ -65,8 +70,7 @@ prompt embedder too.) ``use_physics=False`` gives the kinematic rows from the sa
 :class:`Plan`) under the replan ``lax.cond``, then :meth:`InteractionSystem.track_frame` (one
 frame given a plan: steps 2-5 above). The batch rollout calls both inside its ``lax.scan``; a
 live loop runs ``replan_jit`` in its planner thread and ``track_frame_jit`` at 30 Hz, so that
-the live reactor is the reactor measured here (branch ``issue26-live-loop``; not yet the
-shipped ``humanx_jax.live.loop``).
+the live reactor is the reactor measured here (``humanx_jax.live.loop``).
 
 Shapes: h = ``planner.h`` (20), k = ``planner.k`` (40), E = the text embedding size.
 """
@@ -305,6 +309,7 @@ class InteractionState:
     events: jax.Array          # () int32 physics resets so far
     rng: jax.Array             # PRNG key; plan i samples with fold_in(rng, i)
     shift: jax.Array           # (3,) the tracker's clearance shift of frame t-1 (physics)
+    robot: object = None       # robot.RobotState of the robot reactor (zeros () without one)
 
     @property
     def plan_start(self):
@@ -328,7 +333,10 @@ class InteractionSystem:
     (output = plan frame) even when ``physics`` is given; scale: body scale of the reactor
     (default: the tracker's); guidance: classifier-free guidance weight (default: the planner
     config's); compiler_options: passed to ``jax.jit`` of the jitted entry points
-    (e.g. ``{"xla_backend_optimization_level": "0"}`` for quicker compiles in tests).
+    (e.g. ``{"xla_backend_optimization_level": "0"}`` for quicker compiles in tests);
+    robot: a ``humanx_jax.robot.RobotReactor`` (the Unitree H1): every frame's reactor is also
+    put on the robot (one warm-started IK step inside the step; ``out["robot_*"]``), kinematic
+    only (no H1 tracker in the step yet: not with ``use_physics``).
     """
 
     planner: Planner
@@ -338,10 +346,14 @@ class InteractionSystem:
     scale: float | None = None
     guidance: float | None = None
     compiler_options: dict | None = None
+    robot: object = None
 
     def __post_init__(self):
         if self.replan_every < 1:
             raise ValueError(f"replan_every must be >= 1, got {self.replan_every}")
+        if self.robot is not None and self.use_physics:
+            raise ValueError(f"the {self.robot.name} robot follows the kinematic plan (no H1 "
+                             "tracker in the interaction step yet): use_physics=False")
         if self.use_physics and self.physics is None:
             raise ValueError("a physics interaction needs a tracker (TrackerPhysics)")
         object.__setattr__(self, "traces", 0)
@@ -398,7 +410,8 @@ class InteractionSystem:
             actor_hist=rep(a0, h), pred_hist=rep(a0, h), reactor_hist=rep(reactor0, h),
             plan=none, warm_ref=warm_ref, warm_joints=warm, data=data,
             last_good=reactor0, t=jnp.int32(0), events=jnp.int32(0), rng=rng,
-            shift=jnp.zeros(3, jnp.float32))
+            shift=jnp.zeros(3, jnp.float32),
+            robot=jnp.zeros(()) if self.robot is None else self.robot.start(reactor0))
 
     # ---------------------------------------------------------------- the two halves
     def replan(self, params, state: InteractionState, text_embedding, has_text) -> Plan:
@@ -473,16 +486,21 @@ class InteractionSystem:
         good = jnp.all(jnp.isfinite(reactor))
         reactor = jnp.where(good, reactor, state.last_good)
         events = state.events + reset.astype(jnp.int32)
+        robot, robot_out = state.robot, {}
+        if self.robot is not None:
+            robot, r = self.robot.step(state.robot, reactor, actor)
+            robot_out = {f"robot_{k}": v for k, v in r.items()}
         state = state.replace(
             actor_hist=_push(state.actor_hist, actor), pred_hist=_push(state.pred_hist, pred_now),
             reactor_hist=_push(state.reactor_hist, reactor), plan=plan, data=data,
-            last_good=reactor, t=n + 1, events=events, shift=shift)
+            last_good=reactor, t=n + 1, events=events, shift=shift, robot=robot)
         out = dict(reactor=reactor, plan=plan_joints, target=ref.joints, pred_actor=pred_now,
                    qpos=qpos.astype(jnp.float32), replanned=replanned, plan_bad=plan_bad,
                    warmup=~has_plan,
                    reset=reset, actor_bad=~actor_ok, plan_exhausted=has_plan & (age >= self.k),
                    plan_age=jnp.where(has_plan, age, -1).astype(jnp.int32), events=events,
-                   error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)))
+                   error=jnp.mean(jnp.linalg.norm(reactor - ref.joints, axis=-1)),
+                   **robot_out)
         return state, out
 
     # ---------------------------------------------------------------- the step
@@ -499,7 +517,10 @@ class InteractionSystem:
         reference joints, pred_actor (22, 3), qpos (70,) (physics; zeros otherwise),
         replanned, plan_bad, warmup, reset, actor_bad, plan_exhausted () bool, plan_age ()
         int32 (frames since the plan's frame 0; -1 before the first plan), events () int32
-        (resets so far), error () m (mean joint distance reactor - target).
+        (resets so far), error () m (mean joint distance reactor - target); with a robot also
+        robot_qpos (26,), robot_keypoints (K, 3), robot_error () m, robot_bad () bool,
+        robot_actor (22, 3) (the actor in the robot's scene), robot_scene_factor ()
+        (``humanx_jax.robot.RobotReactor.step``: the reactor of this frame on the robot).
         """
         object.__setattr__(self, "traces", self.traces + 1)   # counts traces (jit compiles)
         text = jnp.asarray(text_embedding, jnp.float32)

@@ -28,8 +28,10 @@ MotionFormatError), :func:`check_robot` (an unknown robot name: ValueError).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -81,6 +83,89 @@ def check_model() -> Path:
     from envs import h1
 
     return h1.model_dir()
+
+
+class RobotState(NamedTuple):
+    """What a :class:`RobotReactor` carries from frame to frame (a pytree): ``retarget`` the
+    online retargeting state (``envs.retarget.OnlineRetarget``: the scene fixed at the
+    interaction's first frame, the last frame's solution) and ``qpos`` (26,) the last good
+    pose."""
+
+    retarget: object
+    qpos: object
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class RobotReactor:
+    """The robot as the reactor of one interaction, frame by frame: the reactor frame of each
+    step put on the robot by one warm-started inverse-kinematics step (``envs.retarget``'s
+    ``online_start`` / ``online_step``, the solver of ``react --robot h1``). It lives inside the
+    interaction step (``InteractionSystem(robot=...)``: the live loop's 30 Hz frame function and
+    the batched rollouts) as static pieces; :meth:`start` and :meth:`step` are pure (jit/vmap).
+
+    The **scene** (the centre at the first reactor pelvis' ground point, the scene factor = the
+    robot/person leg-length ratio, the floor lift) is fixed at the interaction's first frame
+    (the warm-up pose: standing, what the scaling statistics need); the **proportions** are
+    measured on every frame (a planner's reactor changes size by 10-20 % over seconds: fixed
+    at the start the robot was 45 mm from targets it cannot reach, measured per frame 11 mm).
+    The actor is moved with the scene as ``react --robot h1`` moves it
+    (``envs.h1_tracking.scale_actor``), so the robot stays at the planned distance from the
+    person it reacts to.
+
+    name: the robot (``ROBOTS``); config: ``envs.retarget.RetargetConfig`` (its ``iters`` are
+    the Gauss-Newton iterations per frame; default: the batch retargeting's).
+    """
+
+    name: str = "h1"
+    config: object = None
+
+    def __post_init__(self):
+        from envs import retarget as RT
+
+        check_robot(self.name)
+        if self.config is None:
+            object.__setattr__(self, "config", RT.RetargetConfig())
+
+    @functools.cached_property
+    def kinematics(self):
+        """``envs.retarget.Kinematics`` of the robot (static under jit)."""
+        from envs import retarget as RT
+
+        return RT.default_kinematics()
+
+    def start(self, reactor) -> RobotState:
+        """The robot at an interaction's first reactor frame. Pure (jit/vmap).
+        reactor: (22, 3) the first reactor frame (standing: the warm-up pose)."""
+        from envs import retarget as RT
+
+        rt = RT.online_start(reactor, self.kinematics, self.config)
+        return RobotState(rt, RT.pose_qpos(rt.ik.pose))
+
+    def step(self, state: RobotState, reactor, actor):
+        """One frame of the robot. Pure (jit/vmap). reactor, actor: (22, 3) the frame's
+        (finite) reactor and actor joints (world, Z up, metres).
+        -> (state, out): qpos (26,) the robot's pose (root position, quaternion w-x-y-z, the
+        19 hinges), keypoints (K, 3) its keypoints (world), error () m their mean distance to
+        the scaled reactor's keypoints, bad () bool (a non-finite solve, replaced by the
+        previous frame's), actor (22, 3) the actor moved with the scene, scene_factor ()."""
+        import jax
+        import jax.numpy as jnp
+
+        from envs import retarget as RT
+
+        rt, qpos, target = RT.online_step(state.retarget, reactor, self.kinematics, self.config)
+        ok = jnp.all(jnp.isfinite(qpos))
+        rt = jax.tree_util.tree_map(lambda new, old: jnp.where(ok, new, old), rt, state.retarget)
+        qpos = jnp.where(ok, qpos, state.qpos)
+        kp = RT.keypoints_from_qpos(self.kinematics, qpos)
+        err = jnp.mean(jnp.linalg.norm(kp - target, axis=-1))
+        sc = rt.scaling
+        factor = sc.root[0]
+        centre = jnp.concatenate([jnp.asarray(sc.center, jnp.float32)[:2],
+                                  jnp.zeros(1, jnp.float32)])
+        scaled = factor * (jnp.asarray(actor, jnp.float32) - centre) + centre
+        return RobotState(rt, qpos), dict(qpos=qpos, keypoints=kp, error=err, bad=~ok,
+                                          actor=scaled, scene_factor=factor)
 
 
 def check_capture(joints, name: str = "actor", min_frames: int = MIN_FRAMES) -> np.ndarray:

@@ -5,7 +5,6 @@ handling — every fault case with a real WebSocket client against the real serv
 from __future__ import annotations
 
 import json
-import math
 import time
 import urllib.request
 from pathlib import Path
@@ -441,7 +440,13 @@ def test_two_clients_at_once_and_live_prompt(server, actor_clip):
         assert any(m["type"] == "prompt" and m["text"] == "two people shake hands" for m in r.other)
         assert r.frames[-1]["prompt"] == "two people shake hands"
     assert ra.frames[-1]["stats"]["source"]["accepted"] == 60
-    assert math.isclose(len(ra.frames), len(rb.frames), abs_tol=12)
+    # both got the same broadcast: over the frames both were reading (each stops reading at
+    # its own time, so the counts differ on a loaded machine), the same frame numbers
+    na, nb = ([f["n"] for f in r.frames] for r in (ra, rb))
+    assert na == sorted(set(na)) and nb == sorted(set(nb))
+    lo, hi = max(na[0], nb[0]), min(na[-1], nb[-1])
+    assert hi - lo >= 50, (na[0], na[-1], nb[0], nb[-1])
+    assert [n for n in na if lo <= n <= hi] == [n for n in nb if lo <= n <= hi]
 
 
 def test_file_source_server_refuses_actor_frames(online, actor_clip):

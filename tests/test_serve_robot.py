@@ -1,6 +1,7 @@
-"""``humanx serve --robot h1``: the live loop's reactor put on the Unitree H1 every tick
-(humanx_jax/live/robot.py on envs/retarget.py's online retargeting), in the loop, through the
-real server and its WebSocket frames, in ``humanx bench serve``, and the CLI's errors.
+"""The robot as the reactor of the interaction step and of ``humanx serve --robot h1``: the
+reactor put on the Unitree H1 every frame (humanx_jax.robot.RobotReactor on envs/retarget.py's
+online retargeting), in the vmapped rollout, in the live loop, through the real server and its
+WebSocket frames, in ``humanx bench serve``, and the CLI's errors.
 
 Real IK (envs/retarget.py's Gauss-Newton over the H1's kinematic tree, jit-compiled), real
 planner (configs/tiny.yaml, fresh weights: every plan is "keep standing", tests/physics_utils),
@@ -31,7 +32,8 @@ from envs import retarget as RT  # noqa: E402
 from envs.h1_tracking import scale_actor  # noqa: E402
 from humanx_jax import robot as RB  # noqa: E402
 from humanx_jax.live.loop import LiveLoop, LoopConfig, frame_json  # noqa: E402
-from humanx_jax.live.robot import LINKS, LiveRobot, robot_for  # noqa: E402
+from humanx_jax.interaction import InteractionSystem  # noqa: E402
+from humanx_jax.live.robot import LINKS, robot_for  # noqa: E402
 from humanx_jax.live.server import LiveServer, start_in_thread  # noqa: E402
 from humanx_jax.live.sources import FileSource, StreamSource  # noqa: E402
 from tests.physics_utils import OPT0, standing_pair, tiny_planner  # noqa: E402
@@ -75,11 +77,25 @@ def _limb_alignment(keypoints, joints):
     return (a * b).sum(-1)
 
 
+class _Jitted:
+    """A RobotReactor's start and step, jit-compiled (at OPT0) for the direct checks."""
+
+    def __init__(self, robot):
+        self.reactor, self.kinematics, self.config = robot, robot.kinematics, robot.config
+        self.start_jit = jax.jit(robot.start, compiler_options=OPT0)
+        self.step_jit = jax.jit(robot.step, compiler_options=OPT0)
+
+
 @pytest.fixture(scope="module")
 def robot():
-    r = LiveRobot(compiler_options=OPT0)
+    r = RB.RobotReactor()
     assert r.config.iters == RT.RetargetConfig().iters          # the batch retargeting's
     return r
+
+
+@pytest.fixture(scope="module")
+def jitted(robot):
+    return _Jitted(robot)
 
 
 @pytest.fixture(scope="module")
@@ -103,13 +119,14 @@ def moving_reactor():
 
 # ------------------------------------------------------------------ the IK step itself
 
-def test_online_steps_are_the_batch_retargeting_and_track_a_moving_reactor(robot,
+def test_online_steps_are_the_batch_retargeting_and_track_a_moving_reactor(jitted,
                                                                           moving_reactor):
     """With the clip's own fixed scaling the per-frame steps reproduce envs.retarget.retarget
     of the clip (the same solver, not a second IK); as live (the scene fixed at frame 0, the
     proportions per frame) the robot follows a moving reactor inside the joint limits."""
     import functools
 
+    robot = jitted
     j = jnp.asarray(moving_reactor)
     batch = RT.retarget_fn().lower(j).compile(OPT0)(j)
     sc = RT.scaling_of(j, RT.scale_for(j), j[0, 0, :2])             # the clip's statistics
@@ -128,7 +145,7 @@ def test_online_steps_are_the_batch_retargeting_and_track_a_moving_reactor(robot
     state = robot.start_jit(j[0])
     qpos, kp, err = [], [], []
     for t in range(T):
-        state, out = robot.step_jit(state, j[t])
+        state, out = robot.step_jit(state, j[t], j[T - 1 - t])
         qpos.append(out["qpos"])
         kp.append(out["keypoints"])
         err.append(float(out["error"]))
@@ -142,18 +159,56 @@ def test_online_steps_are_the_batch_retargeting_and_track_a_moving_reactor(robot
     assert np.linalg.norm(kp[-1, 0] - kp[0, 0]) > 0.25              # the reactor moved: it too
     cos = _limb_alignment(kp, moving_reactor)                       # limbs point the same way
     assert np.median(cos) > 0.97 and cos.min() > 0.8, cos.min()
+    # the actor (here the reversed reactor) moved with the scene of frame 0
+    np.testing.assert_allclose(out["actor"], scale_actor(moving_reactor[None, 0], moving_reactor,
+                                                         float(out["scene_factor"]))[0],
+                               atol=1e-5)
     assert robot.step_jit._cache_size() == 1                        # one compile for all
 
 
-def test_a_non_finite_solve_keeps_the_last_robot(robot, moving_reactor):
+def test_a_non_finite_solve_keeps_the_last_robot(jitted, moving_reactor):
+    robot = jitted
     j = jnp.asarray(moving_reactor)
-    state, out = robot.step_jit(robot.start_jit(j[0]), j[0])
-    bad_state, bad = robot.step_jit(state, jnp.full((22, 3), jnp.nan, jnp.float32))
+    state, out = robot.step_jit(robot.start_jit(j[0]), j[0], j[0])
+    bad_state, bad = robot.step_jit(state, jnp.full((22, 3), jnp.nan, jnp.float32), j[0])
     assert bool(bad["bad"]) and not bool(out["bad"])
     np.testing.assert_array_equal(np.asarray(bad["qpos"]), np.asarray(out["qpos"]))
     assert np.isfinite(np.asarray(bad["keypoints"])).all()
-    _, again = robot.step_jit(bad_state, j[1])                      # and carries on
+    _, again = robot.step_jit(bad_state, j[1], j[1])                # and carries on
     assert not bool(again["bad"]) and np.isfinite(np.asarray(again["qpos"])).all()
+
+
+# ------------------------------------------------------------------ in the interaction step
+
+def test_the_interaction_step_carries_the_robot(online, robot, jitted):
+    """InteractionSystem(robot=...): the vmapped rollout puts every frame's reactor on the robot
+    inside the step, each interaction in its own scene, exactly as the robot's own steps over
+    that reactor do; the robot is kinematic only (refused with physics)."""
+    system = InteractionSystem(online.planner, None, replan_every=5, use_physics=False,
+                               compiler_options=OPT0, robot=robot)
+    params = system.params(online.params, online.stats)
+    _, actor, _ = standing_pair(T)
+    actors = np.stack([actor, actor + np.array([0.5, -0.3, 0.0], np.float32)])  # (2, T, 22, 3)
+    e = online.planner.cfg.denoiser.text_dim
+    out = system.rollout_jit(params, actors, np.zeros((2, e), np.float32),
+                             np.zeros(2, np.float32), jax.random.PRNGKey(0))
+    kp, q = np.asarray(out["robot_keypoints"]), np.asarray(out["robot_qpos"])
+    assert kp.shape == (2, T, 13, 3) and q.shape == (2, T, 26)
+    assert np.isfinite(kp).all() and _inside_limits(q) and not np.asarray(out["robot_bad"]).any()
+    assert np.asarray(out["robot_error"]).max() < 0.03
+    for b in range(2):                  # the step's robot = the robot's steps over its reactor
+        reactor = jnp.asarray(out["reactor"][b])
+        state = jitted.start_jit(reactor[0])
+        for t in range(T):
+            state, o = jitted.step_jit(state, reactor[t], jnp.asarray(actors[b, t]))
+            np.testing.assert_allclose(np.asarray(o["qpos"]), q[b, t], atol=1e-4)
+            np.testing.assert_allclose(np.asarray(o["actor"]), out["robot_actor"][b, t],
+                                       atol=1e-5)
+    # the second interaction happens 0.5 m / -0.3 m away: so does its robot
+    np.testing.assert_allclose(kp[1, :, 0, :2] - kp[0, :, 0, :2],
+                               np.broadcast_to([0.5, -0.3], (T, 2)), atol=0.02)
+    with pytest.raises(ValueError, match="kinematic plan"):
+        InteractionSystem(online.planner, None, robot=robot)
 
 
 # ------------------------------------------------------------------ in the live loop
@@ -195,8 +250,7 @@ def test_loop_frames_carry_the_robot_near_the_scaled_reactor(online, robot):
     human_gap = np.linalg.norm(last["actor"][0, :2] - last["reactor"][0, :2])
     assert abs(gap - sf * human_gap) < 0.05, (gap, sf, human_gap)
     # no retracing after warm_up, across frames and a restart
-    assert robot.step_jit._cache_size() == 1 and robot.start_jit._cache_size() == 1
-    assert live._track._cache_size() == 1
+    assert live._track._cache_size() == 1 and live.system.init_jit._cache_size() == 1
 
 
 def test_robot_needs_the_kinematic_reactor(online, robot):

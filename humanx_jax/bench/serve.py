@@ -8,8 +8,8 @@ reactor frame of the tick that consumed it; and the client's own send -> receive
 which adds both network hops and the JSON work), plan time and plan latency, frames dropped or
 late in the loop, frame-number gaps seen by the client, and the process RSS sampled every
 second (start / end / max). With ``--robot h1`` the loop also retargets every reactor frame onto
-the H1 (``live.robot``; its IK step is inside the frame time) and the robot's keypoint error
-(mean distance to the scaled reactor's keypoints) is reported.
+the H1 (``humanx_jax.robot.RobotReactor``; its IK step is inside the frame function) and the
+robot's keypoint error (mean distance to the scaled reactor's keypoints) is reported.
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def run_bench(joints, seconds: float = 300.0, prompt: str | None = None, checkpo
               tracker=None, robot=None, online=None) -> dict:
     """Serve for ``seconds`` fed at 30 Hz with ``joints`` (T, 22, 3) (looping); ``tracker``: a
     ``live.physics.LiveTracker`` for the simulated reactor (None: the kinematic plan);
-    ``robot``: a ``live.robot.LiveRobot`` (None: the human reactor); ``online``: an
+    ``robot``: a ``humanx_jax.robot.RobotReactor`` (None: the human reactor); ``online``: an
     ``OnlinePlanner`` already loaded (default: ``checkpoint``'s, loaded here). -> figures."""
     from websockets.sync.client import connect
 

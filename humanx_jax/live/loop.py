@@ -21,10 +21,10 @@ With the planner run at the batch step's frames (``plan_once`` before the tick o
 h + i * replan_every) the live reactor is the batch rollout's (tests/test_live_interaction.py).
 Before h actor frames exist the reactor is the warm-up pose (``skeleton.warmup_pose``).
 
-With a robot (``serve --robot h1``; ``live.robot.LiveRobot``) every tick also puts the tick's
-reactor frame on the robot (``live.robot.robot_step``: one warm-started IK step, jit-compiled
-once) and the frame carries it in ``robot`` (PROTOCOL.md); the reactor is then the kinematic
-plan (no human tracker).
+With a robot (``serve --robot h1``; ``humanx_jax.robot.RobotReactor``) the frame function
+also puts the tick's reactor frame on the robot (one warm-started IK step inside the same jit
+call: ``InteractionSystem(robot=...)``) and the frame carries it in ``robot`` (PROTOCOL.md);
+the reactor is then the kinematic plan (no human tracker).
 
 Nothing in the loop can emit NaN: ``track_frame`` holds the last good reactor and replaces a
 non-finite plan by a hold (``plan_nan`` in the statistics), and the loop replaces a non-finite
@@ -101,16 +101,19 @@ def warmup_pose(actor: np.ndarray, distance: float = S.WARMUP_DISTANCE) -> np.nd
 
 
 @functools.lru_cache(maxsize=16)
-def _system(planner, physics, replan_every: int, scale: float, options: tuple):
-    """One InteractionSystem (and so one set of compiled functions) per planner, tracker and
-    replan interval: loops built again on the same pieces (a test's fresh server) reuse it."""
+def _system(planner, physics, replan_every: int, scale: float, options: tuple, robot=None):
+    """One InteractionSystem (and so one set of compiled functions) per planner, tracker,
+    replan interval and robot: loops built again on the same pieces (a test's fresh server)
+    reuse it."""
     return InteractionSystem(planner, physics, replan_every=int(replan_every),
                              use_physics=physics is not None,
                              scale=None if physics is not None else scale,
-                             compiler_options=dict(options) or None)
+                             compiler_options=dict(options) or None, robot=robot)
 
 
 _FRAME_OUT = ("reactor", "plan_age", "plan_exhausted", "reset")
+_ROBOT_OUT = ("robot_qpos", "robot_keypoints", "robot_actor", "robot_error", "robot_bad",
+              "robot_scene_factor")
 
 
 @dataclass
@@ -130,8 +133,8 @@ class LiveLoop:
     | None``); ``tracker``: a ``live.physics.LiveTracker`` (the tracker + MJX; None: the
     kinematic plan is the reactor); ``on_frame(frame: dict, text: str)`` is called from the loop
     thread for every frame (``text`` is the frame as JSON); compiler_options: for ``jax.jit`` of
-    the loop's functions (default: the tracker's); ``robot``: a ``live.robot.LiveRobot`` to put
-    each reactor frame on (None: the human reactor only; not with a tracker)."""
+    the loop's functions (default: the tracker's); ``robot``: a ``humanx_jax.robot.RobotReactor``
+    to put each reactor frame on (None: the human reactor only; not with a tracker)."""
 
     def __init__(self, online, source, tracker=None, prompt: str | None = None,
                  config: LoopConfig | None = None,
@@ -150,7 +153,8 @@ class LiveLoop:
         options = compiler_options or getattr(tracker, "compiler_options", None) or {}
         options = tuple(sorted(options.items()))
         self.system = _system(online.planner, None if tracker is None else tracker.physics,
-                              self.cfg.replan_every, float(online.reactor_scale), options)
+                              self.cfg.replan_every, float(online.reactor_scale), options,
+                              robot)
         self.params = self.system.params(online.params, online.stats,
                                          None if tracker is None else tracker.params)
         self.stepper_name = "kinematic" if tracker is None else "physics"
@@ -189,8 +193,7 @@ class LiveLoop:
                            "physics_resets": 0}
             if self.robot is not None:
                 self.counts["robot_nan"] = 0
-            self.robot_track = None    # live.robot.RobotTrack of this interaction
-            self.last_robot: dict | None = None
+            self.last_robot: dict | None = None   # the last frame's robot object
             self.last_error: str | None = None
 
     def restart(self):
@@ -200,7 +203,6 @@ class LiveLoop:
         A plan still being computed for the old interaction is discarded (``generation``)."""
         with self._lock:
             self.state = self.plan = self._info = None
-            self.robot_track = None
             self._plan_age, self._t = None, 0
             self.next_plan_at = 0
             self.generation += 1
@@ -227,8 +229,6 @@ class LiveLoop:
         plan = self._replan(self.params, st, *self._text(self.prompt))
         st, out = self._track(self.params, st, plan, a)
         jax.block_until_ready(out)
-        if self.robot is not None:
-            self.robot.warm_up(np.asarray(out["reactor"], np.float32))
         if self.prompt:
             self._text(None)
 
@@ -283,7 +283,8 @@ class LiveLoop:
             self.plan, self._t = self.state.plan, 0
         try:
             state, out = self._track(self.params, self.state, self.plan, a)
-            out = jax.device_get({k: out[k] for k in _FRAME_OUT})   # what the loop reads
+            keys = _FRAME_OUT + (() if self.robot is None else _ROBOT_OUT)
+            out = jax.device_get({k: out[k] for k in keys})   # what the loop reads
         except Exception as e:
             self.last_error = f"frame: {type(e).__name__}: {e}"
             return np.full((22, 3), np.nan, np.float32), None
@@ -294,24 +295,21 @@ class LiveLoop:
             self.counts["plan_exhausted"] += 1
         if bool(out["reset"]):
             self.counts["physics_resets"] += 1
+        if self.robot is not None:
+            self._robot_frame(out)
         return np.asarray(out["reactor"], np.float32), None if age < 0 else min(age, self.k - 1)
 
-    def _robot_frame(self, reactor: np.ndarray, actor: np.ndarray) -> None:
-        """Put this tick's reactor frame (22, 3) on the robot (lock held): ``last_robot``
-        becomes the frame's ``robot`` object (arrays; kept as it was on a fault). The
-        interaction's robot starts at its first frame."""
-        from humanx_jax.live.robot import RobotTrack
-
-        try:
-            if self.robot_track is None:
-                self.robot_track = RobotTrack(self.robot, reactor)
-            frame, bad = self.robot_track.step(reactor, actor)
-        except Exception as e:  # a robot fault must not kill the live loop
-            self.last_error = f"robot: {type(e).__name__}: {e}"
-            return
-        if bad:
+    def _robot_frame(self, out: dict) -> None:
+        """The frame function's robot outputs (host arrays) -> ``last_robot``, the frame's
+        ``robot`` object (lock held): qpos (26,), keypoints (K, 3), actor (22, 3) in the
+        robot's scene, error m, scene_factor."""
+        if bool(out["robot_bad"]):
             self.counts["robot_nan"] += 1
-        self.last_robot = frame
+        self.last_robot = {"qpos": np.asarray(out["robot_qpos"], np.float32),
+                           "keypoints": np.asarray(out["robot_keypoints"], np.float32),
+                           "actor": np.asarray(out["robot_actor"], np.float32),
+                           "error": float(out["robot_error"]),
+                           "scene_factor": float(out["robot_scene_factor"])}
 
     def tick(self, now: float | None = None) -> dict:
         """One frame: read the actor, step the reactor, record, emit. -> the frame dict."""
@@ -331,8 +329,6 @@ class LiveLoop:
                 self._arrival = sample.arrival
                 self.last_reactor = reactor
                 self.n = n + 1
-                if self.robot is not None:
-                    self._robot_frame(reactor, actor)
             emit = time.perf_counter()
             new_actor = sample is not None and sample.seq != self.last_seq
             latency = None

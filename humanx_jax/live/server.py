@@ -139,10 +139,15 @@ class LiveServer:
         c = Client(ws, asyncio.Queue(CLIENT_QUEUE), self._next_id)
         self.counts["connections"] += 1
         hello = hello_message()
+        robot = None
+        if self.live.robot is not None:
+            from humanx_jax.live.robot import describe   # (envs.h1: only with a robot)
+
+            robot = describe(self.live.robot)
         cal = getattr(self.live.source, "calibrator", None)
         hello.update(client_id=c.id, prompt=self.live.prompt, source=self.source_name,
                      accepts_actor=self.stream is not None, stepper=self.live.stepper_name,
-                     robot=None if self.live.robot is None else self.live.robot.describe(),
+                     robot=robot,
                      calibration=None if cal is None else cal.snapshot(full=True))
         await ws.send(json.dumps(hello))
         self.clients.add(c)
