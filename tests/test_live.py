@@ -498,3 +498,20 @@ def test_stream_real_cmu_capture_in_bvh_layout_y_up(server):
     np.testing.assert_allclose(got, expected[-1], atol=2e-4)
     height = got[15, 2] - min(got[7, 2], got[8, 2])
     assert 1.2 < height < 1.9   # a standing human, Z-up, metres
+
+
+def test_bench_serve_reports_the_human_reactor(online, actor_clip):
+    """``humanx bench serve`` (its ``run_bench``) on the shipped planner, the human reactor:
+    every figure is there and sane over a short run fed at 30 Hz."""
+    from humanx_jax.bench.serve import run_bench
+
+    res = run_bench(actor_clip, seconds=3.0, replan_every=10, log=lambda *a: None,
+                    online=online)
+    assert res["errors"] == 0 and res["stepper"] == "kinematic" and res["robot"] is None
+    assert res["robot_frames"] == 0 and res["frames"] >= 80 and res["rate_hz"] > 25
+    assert res["plans"] >= 3 and res["loop_dropped"] == 0
+    for k in ("frame_ms_p50", "frame_ms_p99", "latency_ms_p50", "client_latency_ms_p50",
+              "plan_ms_p50"):
+        assert np.isfinite(res[k]) and res[k] > 0, (k, res[k])
+    assert res["frame_ms_p50"] <= res["frame_ms_p99"] <= res["frame_ms_max"]
+    assert res["rss_mb_max"] >= res["rss_mb_start"] > 100
