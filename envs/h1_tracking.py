@@ -249,8 +249,9 @@ def scene_factor(joints: np.ndarray, config: RT.RetargetConfig = RT.RetargetConf
 def scale_actor(actor: np.ndarray, reactor: np.ndarray, factor: float) -> np.ndarray:
     """The actor scaled with the scene: ``factor`` about the ground point of the reactor's
     first pelvis (z about the floor). actor, reactor: (T, 22, 3) -> (T, 22, 3) float32."""
-    c = np.array([reactor[0, 0, 0], reactor[0, 0, 1], 0.0], np.float32)
-    return (factor * (np.asarray(actor, np.float32) - c) + c).astype(np.float32)
+    r0 = np.asarray(reactor, np.float32)[0, 0, :2]
+    return np.asarray(RT.about_ground(np.asarray(actor, np.float32), r0, np.float32(factor)),
+                      np.float32)
 
 
 @functools.lru_cache(maxsize=2)

@@ -500,16 +500,25 @@ def scaling_of(joints, scale, center, kin: Kinematics | None = None,
     return Scaling(bone, root, c, lift, toe_floor)
 
 
+def about_ground(x, center, factor):
+    """Points scaled by ``factor`` about the ground point ``(center, 0)`` (z about the floor):
+    the scene scaling of the pelvis path here and of the actor moved with the robot's scene
+    (``envs.h1_tracking.scale_actor``, ``humanx_jax.robot.RobotReactor``).
+    x: (..., 3); center: (2,); factor: () or (3,) per axis -> (..., 3)."""
+    x = jnp.asarray(x)
+    c = jnp.concatenate([jnp.asarray(center, x.dtype), jnp.zeros((1,), x.dtype)])
+    return factor * (x - c) + c
+
+
 def apply_scaling(joints, sc: Scaling):
     """The person at the robot's size: the pelvis path scaled by ``sc.root`` (per axis) about
     ``sc.center``, each bone by its ``sc.bone`` factor, raised by ``sc.lift``.
     joints: (..., 22, 3) -> (..., 22, 3)."""
     j = jnp.asarray(joints)
     dt = j.dtype
-    c = jnp.concatenate([jnp.asarray(sc.center, dt), jnp.zeros((1,), dt)])
     par = np.maximum(np.asarray(S.PARENTS), 0)
     bone = (j - j[..., par, :]) * sc.bone[:, None]                               # (..., 22, 3)
-    root = sc.root * (j[..., 0, :] - c) + c                                      # (..., 3)
+    root = about_ground(j[..., 0, :], sc.center, sc.root)                        # (..., 3)
     t = root[..., None, :] + jnp.einsum("cb,...bi->...ci", jnp.asarray(_PATH, dt), bone)
     return t + jnp.array([0.0, 0.0, 1.0], dt) * sc.lift
 

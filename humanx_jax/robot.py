@@ -159,11 +159,8 @@ class RobotReactor:
         qpos = jnp.where(ok, qpos, state.qpos)
         kp = RT.keypoints_from_qpos(self.kinematics, qpos)
         err = jnp.mean(jnp.linalg.norm(kp - target, axis=-1))
-        sc = rt.scaling
-        factor = sc.root[0]
-        centre = jnp.concatenate([jnp.asarray(sc.center, jnp.float32)[:2],
-                                  jnp.zeros(1, jnp.float32)])
-        scaled = factor * (jnp.asarray(actor, jnp.float32) - centre) + centre
+        factor = rt.scaling.root[0]                 # the scene factor (x and y)
+        scaled = RT.about_ground(jnp.asarray(actor, jnp.float32), rt.scaling.center, factor)
         return RobotState(rt, qpos), dict(qpos=qpos, keypoints=kp, error=err, bad=~ok,
                                           actor=scaled, scene_factor=factor)
 
