@@ -444,7 +444,12 @@ def div_cd(gen_feats, gt_stats):
 # ----------------------------------------------------------------------------------------------
 
 def _check_pair(name, pred, target):
-    _check_last(name, pred, 3, (NUM_JOINTS, 3))
+    """pred, target: (..., T, K, 3) of equal shapes; K points (the 22 SMPL joints, or a
+    robot's keypoints: the tracking errors below do not depend on the skeleton)."""
+    shape = tuple(np.shape(pred))
+    if len(shape) < 3 or shape[-1] != 3:
+        raise ValueError(f"eval.metrics.{name}: expected an array of shape (..., T, K, 3), "
+                         f"got {shape}")
     if np.shape(pred) != np.shape(target):
         raise ValueError(f"eval.metrics.{name}: pred {np.shape(pred)} and target "
                          f"{np.shape(target)} differ")
@@ -452,15 +457,15 @@ def _check_pair(name, pred, target):
 
 
 def mpjpe(pred, target):
-    """Global mean per-joint position error. pred, target: (..., T, 22, 3) metres.
+    """Global mean per-joint position error. pred, target: (..., T, K, 3) metres.
     Mean over frames and joints of ``|pred - target|``. Returns (...,) mm."""
     p, t = _check_pair("mpjpe", pred, target)
     return jnp.mean(jnp.linalg.norm(p - t, axis=-1), axis=(-2, -1)) * MM
 
 
 def mpjpe_local(pred, target):
-    """Root-relative MPJPE: positions relative to the pelvis (joint 0) of their own frame.
-    pred, target: (..., T, 22, 3) metres. Returns (...,) mm."""
+    """Root-relative MPJPE: positions relative to the pelvis (point 0) of their own frame.
+    pred, target: (..., T, K, 3) metres. Returns (...,) mm."""
     p, t = _check_pair("mpjpe_local", pred, target)
     p = p - p[..., :1, :]
     t = t - t[..., :1, :]
@@ -471,7 +476,7 @@ def accel_error(pred, target, fps: float | None = None):
     """Acceleration error (PHC): mean over frames and joints of the norm of the difference of
     second differences ``x[t+1] - 2 x[t] + x[t-1]``.
 
-    pred, target: (..., T, 22, 3) metres, T >= 3. Returns (...,) in mm/frame^2 (PHC's unit) when
+    pred, target: (..., T, K, 3) metres, T >= 3. Returns (...,) in mm/frame^2 (PHC's unit) when
     ``fps`` is None, in mm/s^2 when ``fps`` is given.
     """
     p, t = _check_pair("accel_error", pred, target)
@@ -485,7 +490,7 @@ def accel_error(pred, target, fps: float | None = None):
 def velocity_error(pred, target, fps: float | None = None):
     """Velocity error (PHC): mean norm of the difference of first differences.
 
-    pred, target: (..., T, 22, 3) metres, T >= 2. Returns (...,) in mm/frame when ``fps`` is
+    pred, target: (..., T, K, 3) metres, T >= 2. Returns (...,) in mm/frame when ``fps`` is
     None, in mm/s when it is given.
     """
     p, t = _check_pair("velocity_error", pred, target)
@@ -500,7 +505,7 @@ def success(pred, target, threshold: float = 0.5):
     """Tracking success (PHC): an episode fails if at any frame the mean joint distance between
     pred and target exceeds ``threshold`` metres (0.5 m).
 
-    pred, target: (..., T, 22, 3). Returns (...,) bool (average it for the success rate).
+    pred, target: (..., T, K, 3). Returns (...,) bool (average it for the success rate).
     """
     p, t = _check_pair("success", pred, target)
     per_frame = jnp.mean(jnp.linalg.norm(p - t, axis=-1), axis=-1)   # (..., T)

@@ -10,6 +10,10 @@ to the clip's end. :func:`tracking_metrics` turns the rollout into PHC's numbers
   over all clips (``*_all``) and over the successful clips (the headline numbers, as PHC does);
 - interpenetration volume with the real actor (cm^3, capsule bodies of eval.metrics, every
   ``iv_every``-th frame, maximum over a clip's frames, mean over the clips with an actor).
+
+An H1 tracker (``humanx train tracker --set tracker.robot=h1``) is evaluated the same way on
+its retargeted held-out clips (:func:`robot_evaluation_sets`), over the robot's 13 keypoints,
+with the share of clips tracked to their end within 80 mm (issue 28's bar) instead of the IV.
 """
 
 from __future__ import annotations
@@ -25,31 +29,66 @@ import numpy as np
 from eval import metrics as M
 
 
+def is_robot_library(lib) -> bool:
+    """Whether ``lib`` holds retargeted H1 clips (``envs.h1_tracking.RobotMotionLib``)."""
+    from envs import h1_tracking as HT
+
+    return isinstance(lib, HT.RobotMotionLib)
+
+
+def _env_and_readers(lib, cfg):
+    """(env, kinematics of an mjx.Data, reference points of (clip, t), actor of (clip, t)) of
+    the body ``lib`` is for: the SMPL humanoid's 22 joints, or the H1's 13 keypoints."""
+    from envs import motion_lib as ML
+    from envs import tracking as TR
+
+    if is_robot_library(lib):
+        from envs import h1_tracking as HT
+
+        env = HT.H1TrackingEnv(lib, cfg)
+        kin = lambda d: HT.robot_kinematics(env.kin, d, env.pelvis_body)   # noqa: E731
+        return env, kin, lambda c, t: HT.frame(lib, c, t).keypoints, \
+            lambda c, t: HT.frame(lib, c, t).actor
+    env = TR.TrackingEnv(lib, cfg)
+    return env, lambda d: TR.kinematics_of(d, cfg.scale), \
+        lambda c, t: ML.frame(lib, c, t).joints, lambda c, t: ML.frame(lib, c, t).actor
+
+
 def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed: int = 0,
                 mismatch: bool = False, runner=None, return_runner: bool = False,
                 assist: float = 0.0):
     """Roll the tracker out on every clip of ``lib`` from frame 0.
 
-    tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips);
+    tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips; the SMPL
+    humanoid) or envs.h1_tracking.RobotMotionLib (retargeted clips; an H1 tracker, whose K = 13
+    keypoints take the joints' place below);
     env_cfg: envs.tracking.EnvConfig (default: the tracker's own, in evaluation mode);
     mismatch: every predicted actor from another clip / time (else the library's own).
-    Returns numpy arrays: sim (C, T, 22, 3) simulated joints, sim_quats (C, T, 22, 4) their
-    global rotations, ref (C, T, 22, 3) reference,
+    Returns numpy arrays: sim (C, T, K, 3) simulated joints (K = 22), sim_quats (C, T, K, 4)
+    their global rotations, ref (C, T, K, 3) reference,
     actor (C, T, 22, 3), valid (C, T) bool (frame inside the clip and before a failure),
-    failed (C,) bool, lengths (C,) int, present (C,) bool; T = the longest clip (or max_frames).
+    failed (C,) bool, lengths (C,) int, present (C,) bool; T = the longest clip (or max_frames);
+    body "smpl" or "h1".
     runner / return_runner: reuse the compiled rollout of an earlier call on the same library and
     settings with another tracker of the same architecture (returns ``(rollout, runner)``).
     assist: the training-only pelvis assist (``EnvConfig.root_assist``) to roll out under (0,
-    the default: none; the training campaign measures success against the assist level).
+    the default: none; the training campaign measures success against the assist level; the
+    SMPL humanoid only).
     """
-    from envs import motion_lib as ML
     from envs import tracking as TR
 
+    robot = is_robot_library(lib)
+    if robot and assist:
+        raise ValueError("track_clips: the pelvis assist is the SMPL humanoid's; the H1 has none")
     base = env_cfg or TR.EnvConfig(**tracker.env_config)
     cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0, restart_on_done=False,
                               mismatch_prob=1.0 if mismatch else 0.0, collide_prob=0.0,
                               absent_prob=0.0, root_assist=float(assist))
-    env = TR.TrackingEnv(lib, cfg)
+    env, kin_of, ref_of, actor_of = _env_and_readers(lib, cfg)
+    if int(tracker.meta.get("obs_size", env.observation_size)) != env.observation_size:
+        raise ValueError(f"track_clips: a tracker for observations of "
+                         f"{tracker.meta['obs_size']} floats on a library whose env has "
+                         f"{env.observation_size} ({'H1' if robot else 'SMPL humanoid'})")
     lengths = np.asarray(lib.lengths)
     T = int(lengths.max()) if max_frames is None else int(min(lengths.max(), max_frames))
     C = lib.num_clips
@@ -58,39 +97,43 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     def run(params, key):
         keys = jax.random.split(key, C)
         s0 = jax.vmap(env.reset_to)(keys, clips, jnp.zeros(C, jnp.int32))
+        refs = jax.vmap(ref_of, (0, None))
+        actors = jax.vmap(actor_of, (0, None))
 
         def body(carry, t):
             s, alive = carry
             a = tracker.act(params, s.obs)
             s = jax.vmap(env.step)(s, a)
-            kin = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale))(s.pipeline_state)
-            fr = jax.vmap(ML.frame, (None, 0, None))(lib, clips, t)
+            kin = jax.vmap(kin_of)(s.pipeline_state)
             fail = s.metrics["fail"] > 0
             inside = t < lib.lengths
             valid = alive & inside & ~fail
-            return (s, alive & ~(fail & inside)), (kin.joints, kin.quats, fr.joints, fr.actor,
-                                                   valid)
+            return (s, alive & ~(fail & inside)), (kin.joints, kin.quats, refs(clips, t),
+                                                   actors(clips, t), valid)
 
-        kin0 = jax.vmap(lambda d: TR.kinematics_of(d, cfg.scale))(s0.pipeline_state)
-        fr0 = jax.vmap(ML.frame, (None, 0, None))(lib, clips, 0)
+        kin0 = jax.vmap(kin_of)(s0.pipeline_state)
         (_, alive), (sim, quats, ref, actor, valid) = jax.lax.scan(
             body, (s0, jnp.ones(C, bool)), jnp.arange(1, T, dtype=jnp.int32))
         cat = lambda x0, x: jnp.concatenate([x0[None], x], 0).swapaxes(0, 1)  # noqa: E731
-        return (cat(kin0.joints, sim), cat(kin0.quats, quats), cat(fr0.joints, ref),
-                cat(fr0.actor, actor), cat(jnp.ones(C, bool), valid), ~alive)
+        return (cat(kin0.joints, sim), cat(kin0.quats, quats), cat(refs(clips, 0), ref),
+                cat(actors(clips, 0), actor), cat(jnp.ones(C, bool), valid), ~alive)
 
     runner = runner or jax.jit(run)
     sim, quats, ref, actor, valid, failed = jax.device_get(
         runner(tracker.params, jax.random.PRNGKey(seed)))
     out = dict(sim=np.asarray(sim), sim_quats=np.asarray(quats), ref=np.asarray(ref),
                actor=np.asarray(actor),
-                valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
-                present=np.asarray(lib.present), names=list(lib.names))
+               valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
+               present=np.asarray(lib.present), names=list(lib.names),
+               body="h1" if robot else "smpl")
     return (out, runner) if return_runner else out
 
 
 def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
-    """PHC-style numbers from :func:`track_clips`'s output (see module docstring)."""
+    """PHC-style numbers from :func:`track_clips`'s output (see module docstring). On an H1
+    rollout (``roll["body"] == "h1"``) the errors are over the 13 keypoints, there is no IV, and
+    ``success_within_80mm`` is the share of clips tracked to their end with a mean keypoint
+    error of at most 80 mm (issue 28's bar)."""
     sim, ref, valid = roll["sim"], roll["ref"], roll["valid"]
     C = sim.shape[0]
     per = []
@@ -113,6 +156,12 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
                mpjpe_g=mean(ok, "mpjpe_g"), mpjpe_l=mean(ok, "mpjpe_l"),
                accel=mean(ok, "accel"), vel=mean(ok, "vel"),
                mpjpe_g_all=mean(per, "mpjpe_g"), mpjpe_l_all=mean(per, "mpjpe_l"), per_clip=per)
+    if roll.get("body") == "h1":
+        # issue 28's bar: tracked to the end with a mean keypoint error of at most 8 cm. No
+        # IV here: the capsule bodies are the SMPL skeleton's (the robot's is eval/robot.py's)
+        out["success_within_80mm"] = sum(r["success"] and r["mpjpe_g"] <= 80.0
+                                         for r in per) / max(C, 1)
+        return out
     present = np.asarray(roll["present"])
     if present.any():
         idx = np.flatnonzero(present)
@@ -164,12 +213,43 @@ def evaluation_sets(cfg, scale: float = 1.0, test_clips: int | None = None) -> d
     return out
 
 
+def robot_evaluation_sets(cfg, test_clips: int | None = None) -> dict:
+    """Named H1 libraries for an H1 tracker's evaluation: the held-out clips of
+    ``train.h1_tracker.build_libraries`` (the training run's cache, or retargeted now), split
+    into ``h1_cmu_heldout`` (the held-out CMU trials, single-person; absent without the data)
+    and ``h1_synthetic_val`` (the built-in set's val clips with their actors). test_clips: at
+    most that many clips of each set."""
+    from envs import h1_tracking as HT
+    from train.h1_tracker import build_libraries
+
+    _, held, info = build_libraries(cfg)
+    cmu = set(info.get("cmu_heldout", []))
+    out = {}
+    for name, want in (("h1_cmu_heldout", True), ("h1_synthetic_val", False)):
+        idx = [i for i, n in enumerate(held.names) if (n in cmu) == want][:test_clips]
+        if idx:
+            out[name] = (HT.select(held, idx), {})
+    return out
+
+
+def tracker_body(tracker) -> str:
+    """"h1" for a tracker trained on the Unitree H1 (``tracker.robot=h1``), else "smpl"."""
+    from envs import h1_tracking as HT
+
+    m = tracker.meta
+    robot = (m.get("libraries") or {}).get("robot") or \
+        (m.get("config") or {}).get("tracker", {}).get("robot")
+    return "h1" if robot == "h1" or int(m.get("obs_size", -1)) == HT.OBS_SIZE else "smpl"
+
+
 def summary_line(name: str, set_name: str, r: dict) -> str:
     """One printed line of a tracking_metrics result."""
     return (f"{name:10s} {set_name:24s} success {r['success_rate']:.3f}  MPJPE "
             f"{r['mpjpe_g']:.1f} mm (local {r['mpjpe_l']:.1f}, all clips "
-            f"{r['mpjpe_g_all']:.1f})  IV {r.get('iv_cm3', float('nan')):.1f} cm3  "
-            f"[{r['clips']} clips, {r['seconds']} s]")
+            f"{r['mpjpe_g_all']:.1f})  " + (
+                f"within 80 mm {r['success_within_80mm']:.3f}  " if "success_within_80mm" in r
+                else f"IV {r.get('iv_cm3', float('nan')):.1f} cm3  ")
+            + f"[{r['clips']} clips, {r['seconds']} s]")
 
 
 def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5,
@@ -234,8 +314,15 @@ def main(argv=None) -> int:
         name, _, path = item.rpartition("=")
         trackers[name or Path(path).parent.name or path] = load_tracker(path)
     first = next(iter(trackers.values()))
+    bodies = {name: tracker_body(t) for name, t in trackers.items()}
+    if len(set(bodies.values())) > 1:
+        raise SystemExit(f"eval.tracking: trackers of different bodies {bodies}: evaluate the "
+                         f"H1's and the humanoid's separately")
     cfg = load_config(args.config, args.set)
-    sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
+    if bodies[next(iter(bodies))] == "h1":
+        sets = robot_evaluation_sets(cfg, args.test_clips)
+    else:
+        sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
     print(f"evaluating {len(trackers)} tracker(s) on {', '.join(sets)} "
           f"(one compile per set and architecture)", flush=True)
     res = evaluate(trackers, sets, args.max_frames, progress=True, env_over=env_over)

@@ -204,3 +204,40 @@ def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
                          text=True, timeout=880)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert "OK" in res.stdout
+
+
+def test_track_clips_evaluates_an_h1_tracker(lib):
+    """eval.tracking on retargeted clips: a fresh H1 policy (zero-mean "normal" head: action 0,
+    PD on the reference's hinges) rolled out from frame 0 on every clip at once. The reference
+    is the library's keypoints frame by frame, the robot starts on it, and the metrics are over
+    the 13 keypoints, with issue 28's tracked-within-80-mm share; an SMPL-sized tracker is
+    refused."""
+    from eval.tracking import track_clips, tracker_body, tracking_metrics
+    from humanx_jax import policy as P
+
+    nets = P.make_networks(HT.OBS_SIZE, HT.ACTION_SIZE, (16,), (16,), distribution="normal",
+                           init_noise_std=0.3)
+    meta = dict(obs_size=HT.OBS_SIZE, action_size=HT.ACTION_SIZE, policy_hidden=[16],
+                value_hidden=[16], distribution="normal", env={}, libraries={"robot": "h1"})
+    trk = P.Tracker(nets, P.init_params(nets, HT.OBS_SIZE, jax.random.PRNGKey(0)), meta)
+    assert tracker_body(trk) == "h1"
+    T = 12
+    roll = track_clips(trk, lib, max_frames=T)
+    assert roll["body"] == "h1" and roll["sim"].shape == (3, T, RT.NUM_KEYPOINTS, 3)
+    off = np.asarray(lib.offsets)
+    for c in range(3):
+        np.testing.assert_allclose(roll["ref"][c], np.asarray(lib.keypoints)[off[c]:off[c] + T],
+                                   atol=1e-6)
+    start = np.linalg.norm(roll["sim"][:, 0] - roll["ref"][:, 0], axis=-1).mean()
+    assert start < 1e-3, start
+    m = tracking_metrics(roll)
+    assert m["clips"] == 3 and "iv_cm3" not in m
+    per = m["per_clip"]
+    assert all(r["frames"] == T for r in per if r["success"]), per
+    err = [r["mpjpe_g"] for r in per]
+    assert all(0.0 < e < 150.0 for e in err), err      # action 0 drifts a few mm per step
+    want = sum(r["success"] and r["mpjpe_g"] <= 80.0 for r in per) / 3
+    assert m["success_within_80mm"] == pytest.approx(want)
+    smpl = P.Tracker(nets, trk.params, dict(meta, obs_size=TR.OBS_SIZE, libraries={}))
+    with pytest.raises(ValueError, match="observations"):
+        track_clips(smpl, lib, max_frames=T)
