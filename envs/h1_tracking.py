@@ -522,10 +522,21 @@ def check_config(cfg: EnvConfig) -> None:
                          "settings; leave them at their defaults)")
 
 
-def sim_model(cfg: EnvConfig) -> mujoco.MjModel:
+def sim_model(cfg: EnvConfig, backend: str | None = None) -> mujoco.MjModel:
     """The meshless H1 with the env's physics settings (timestep from ``substeps``, solver
-    iterations, foot-floor friction, friction cone, impratio)."""
+    iterations, foot-floor friction, friction cone, impratio).
+
+    backend: the JAX backend the env runs on (default ``jax.default_backend()``). On "cpu" the
+    mass matrix is factorised the sparse way (``mjJAC_SPARSE``, MJX's own JAX code) instead of
+    MJX's default for 25 dofs, dense (``jax.scipy.linalg.cho_factor``: jaxlib's batched LAPACK
+    Cholesky). That kernel splits a batch over XLA's intra-op thread pool and blocks its thread
+    until the pieces are done; with the mass matrix's and the Newton solver's factorisations in
+    flight at once, on a 2-core machine both pool threads block and nothing runs the pieces: a
+    Brax PPO run of 128 envs hung in its first epoch every time (benchmarks/NOTES.md, session
+    22). The factorisation is the same, only its algorithm differs; GPUs keep the dense one."""
     model = h1.build_model(meshes=False)
+    if (backend or jax.default_backend()) == "cpu":
+        model.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
     model.opt.timestep = h1.CONTROL_DT / int(cfg.substeps)
     model.opt.iterations = int(cfg.solver_iterations)
     model.opt.ls_iterations = int(cfg.ls_iterations)

@@ -241,3 +241,35 @@ def test_track_clips_evaluates_an_h1_tracker(lib):
     smpl = P.Tracker(nets, trk.params, dict(meta, obs_size=TR.OBS_SIZE, libraries={}))
     with pytest.raises(ValueError, match="observations"):
         track_clips(smpl, lib, max_frames=T)
+
+
+def test_batched_step_runs_on_the_cpu():
+    """128 H1 envs stepped at once on the CPU finish. With MJX's dense mass-matrix factorisation
+    (its default for the H1's 25 dofs) jaxlib's batched LAPACK Cholesky deadlocked the 2-core
+    machine's thread pool here every time (benchmarks/NOTES.md, session 22), so on the CPU the
+    env's model factorises the sparse way; GPUs keep the dense default."""
+    import mujoco
+
+    cfg = TR.EnvConfig()
+    assert HT.sim_model(cfg, backend="cpu").opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE
+    assert HT.sim_model(cfg, backend="gpu").opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO
+    code = textwrap.dedent("""
+        import jax, jax.numpy as jnp
+        from humanx_jax.data import synth
+        from envs import h1_tracking as HT, tracking as TR
+        c = synth.generate_dataset(1, 0)[0]
+        env = HT.H1TrackingEnv(HT.build([c.reactor.joints[:60]], [c.actor.joints[:60]], ["a"]),
+                               TR.EnvConfig())
+        n = 128
+        s = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(0), n))
+        step = jax.jit(jax.vmap(env.step))
+        for _ in range(3):
+            s = step(s, jnp.zeros((n, HT.ACTION_SIZE)))
+        jax.block_until_ready(s)
+        print("OK", float(s.metrics["tracking_error_mm"].mean()))
+    """)
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
+               XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"])
+    res = subprocess.run([sys.executable, "-c", code], cwd=REPO, env=env, capture_output=True,
+                         text=True, timeout=600)
+    assert res.returncode == 0 and "OK" in res.stdout, res.stdout[-2000:] + res.stderr[-2000:]
