@@ -8,7 +8,7 @@ clips. It imports the SMPL env's pure pieces (``actor_weight``, ``root_penalty``
 ``action_rate_penalty``, ``phc_reward``, ``failed``, ``actor_contacts``, ``heading_quat_inv``,
 ``_clip_len``) and its :class:`envs.tracking.EnvConfig`; of that config the body/physics-only
 fields that have no meaning on the robot must stay at their defaults (``scale`` 1,
-``collide_prob`` 0, ``root_assist`` 0, ``slip_weight`` 0; checked), and ``pd_velocity_lead`` is
+``collide_prob`` 0, ``slip_weight`` 0; checked), and ``pd_velocity_lead`` is
 not used (the H1's servos get position targets only).
 
 Reference library (:class:`RobotMotionLib`, F frames of C clips concatenated as in
@@ -515,7 +515,7 @@ def reward_terms(sim: TR.Kinematics, qpos, ref: RobotFrame, real_obs, pred_obs, 
 def check_config(cfg: EnvConfig) -> None:
     """ValueError for the SMPL-only EnvConfig settings the robot env does not implement."""
     bad = {k: getattr(cfg, k) for k, ok in (("scale", 1.0), ("collide_prob", 0.0),
-                                             ("root_assist", 0.0), ("slip_weight", 0.0))
+                                             ("slip_weight", 0.0))
            if getattr(cfg, k) != ok}
     if bad:
         raise ValueError(f"envs/h1_tracking.py: {bad} not supported by the H1 env (SMPL-only "
@@ -533,8 +533,22 @@ def sim_model(cfg: EnvConfig, backend: str | None = None) -> mujoco.MjModel:
     until the pieces are done; with the mass matrix's and the Newton solver's factorisations in
     flight at once, on a 2-core machine both pool threads block and nothing runs the pieces: a
     Brax PPO run of 128 envs hung in its first epoch every time (benchmarks/NOTES.md, session
-    22). The factorisation is the same, only its algorithm differs; GPUs keep the dense one."""
-    model = h1.build_model(meshes=False)
+    22). The factorisation is the same, only its algorithm differs; GPUs keep the dense one.
+
+    With ``root_assist`` > 0 (training only, as the SMPL env's ``envs.tracking.sim_model``) the
+    pelvis is welded softly to the mocap body ``tracking.ASSIST_BODY`` (placed at the pelvis'
+    rest pose, so the weld holds the two frames together), time constant
+    ``tracking.ASSIST_TIMECONST / sqrt(root_assist)``, critically damped; ``step`` moves that
+    body onto the reference's root pose."""
+    spec = h1.build_spec(meshes=False)
+    if cfg.root_assist > 0:
+        pelvis = spec.body("pelvis")
+        spec.worldbody.add_body(name=TR.ASSIST_BODY, pos=list(pelvis.pos),
+                                quat=list(pelvis.quat), mocap=True)
+        tc = TR.ASSIST_TIMECONST / float(np.sqrt(cfg.root_assist))
+        spec.add_equality(type=mujoco.mjtEq.mjEQ_WELD, name1="pelvis", name2=TR.ASSIST_BODY,
+                          objtype=mujoco.mjtObj.mjOBJ_BODY, solref=[tc, 1.0])
+    model = spec.compile()
     if (backend or jax.default_backend()) == "cpu":
         model.opt.jacobian = mujoco.mjtJacobian.mjJAC_SPARSE
     model.opt.timestep = h1.CONTROL_DT / int(cfg.substeps)
@@ -662,6 +676,10 @@ class H1TrackingEnv(brax_base.Env):
         data = state.pipeline_state
         action = jnp.clip(action, -1.0, 1.0)
         data = data.replace(ctrl=self.control(data, ref, action))
+        if cfg.root_assist > 0:   # static: the training-only assist's target, the ref root pose
+            data = data.replace(
+                mocap_pos=data.mocap_pos.at[0].set(ref.qpos[:3].astype(data.mocap_pos.dtype)),
+                mocap_quat=data.mocap_quat.at[0].set(ref.qpos[3:7].astype(data.mocap_quat.dtype)))
         data = jax.lax.fori_loop(0, cfg.substeps, lambda _, d: mjx.step(self.mx, d), data)
         power = jnp.sum(jnp.abs(data.actuator_force * data.qvel[6:]))
         sim = robot_kinematics(self.kin, data, self.pelvis_body)

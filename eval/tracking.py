@@ -72,14 +72,11 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     runner / return_runner: reuse the compiled rollout of an earlier call on the same library and
     settings with another tracker of the same architecture (returns ``(rollout, runner)``).
     assist: the training-only pelvis assist (``EnvConfig.root_assist``) to roll out under (0,
-    the default: none; the training campaign measures success against the assist level; the
-    SMPL humanoid only).
+    the default: none; the training campaign measures success against the assist level).
     """
     from envs import tracking as TR
 
     robot = is_robot_library(lib)
-    if robot and assist:
-        raise ValueError("track_clips: the pelvis assist is the SMPL humanoid's; the H1 has none")
     base = env_cfg or TR.EnvConfig(**tracker.env_config)
     cfg = dataclasses.replace(base, eval_mode=True, actor_noise_std=0.0, restart_on_done=False,
                               mismatch_prob=1.0 if mismatch else 0.0, collide_prob=0.0,

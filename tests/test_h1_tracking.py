@@ -169,6 +169,38 @@ def test_config_rejects_smpl_only_settings(lib):
         HT.H1TrackingEnv(lib, TR.EnvConfig(collide_prob=0.5))
 
 
+def test_pelvis_assist_holds_the_robot_on_the_reference(lib, compiled):
+    """root_assist (training only, the SMPL env's curriculum): a soft weld of the pelvis to a
+    mocap body that follows the reference's root. Under action 0 (PD on the reference) the
+    assisted robot's pelvis stays on the reference (~16 mm over 15 steps at root_assist 10),
+    the free one drifts off (up to ~120 mm)."""
+    env_a = HT.H1TrackingEnv(lib, TR.EnvConfig(mismatch_prob=0.0, actor_noise_std=0.0,
+                                               root_assist=10.0))
+    assert env_a.mj_model.neq == 1 and env_a.mj_model.nmocap == 1
+    key, zero = jax.random.PRNGKey(0), jnp.zeros(HT.ACTION_SIZE)
+    reset_a = jax.jit(env_a.reset_to).lower(key, 0, START).compile(OPT0)
+    s_a = reset_a(key, 0, START)
+    step_a = jax.jit(env_a.step).lower(s_a, zero).compile(OPT0)
+    reset, step = compiled
+    s = reset(key, 0, START)
+    ref_q = np.asarray(lib.qpos)[int(lib.offsets[0]):]
+
+    def root_mm(st):    # pelvis position against the reference frame it tracks now
+        return 1000.0 * float(np.linalg.norm(np.asarray(st.pipeline_state.qpos[:3])
+                                             - ref_q[int(st.info["t"]), :3]))
+
+    free, held, kp_free, kp_held = [], [], [], []
+    for _ in range(15):
+        s, s_a = step(s, zero), step_a(s_a, zero)
+        free.append(root_mm(s))
+        held.append(root_mm(s_a))
+        kp_free.append(float(s.metrics["tracking_error_mm"]))
+        kp_held.append(float(s_a.metrics["tracking_error_mm"]))
+    assert np.all(np.isfinite(held)), held
+    assert np.mean(held) < 0.5 * np.mean(free), (held, free)
+    assert np.mean(kp_held) < np.mean(kp_free), (kp_held, kp_free)
+
+
 @pytest.mark.timeout(900)
 def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
     """Real Brax PPO on the H1 env (tiny config, tracker.robot=h1, 320 env steps: one epoch):
