@@ -64,8 +64,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     keypoints take the joints' place below);
     env_cfg: envs.tracking.EnvConfig (default: the tracker's own, in evaluation mode);
     mismatch: every predicted actor from another clip / time (else the library's own).
-    Returns numpy arrays: sim (C, T, K, 3) simulated joints (K = 22), sim_quats (C, T, K, 4)
-    their global rotations, ref (C, T, K, 3) reference,
+    Returns numpy arrays: sim (C, T, K, 3) simulated joints (K = 22, or the H1's 13
+    keypoints), sim_quats (C, T, K, 4) their global rotations, ref (C, T, K, 3) reference,
     actor (C, T, 22, 3), valid (C, T) bool (frame inside the clip and before a failure),
     failed (C,) bool, lengths (C,) int, present (C,) bool; T = the longest clip (or max_frames);
     body "smpl" or "h1".
