@@ -232,11 +232,10 @@ def robot_evaluation_sets(cfg, test_clips: int | None = None) -> dict:
 def tracker_body(tracker) -> str:
     """"h1" for a tracker trained on the Unitree H1 (``tracker.robot=h1``), else "smpl"."""
     from envs import h1_tracking as HT
+    from humanx_jax.robot import trained_robot
 
-    m = tracker.meta
-    robot = (m.get("libraries") or {}).get("robot") or \
-        (m.get("config") or {}).get("tracker", {}).get("robot")
-    return "h1" if robot == "h1" or int(m.get("obs_size", -1)) == HT.OBS_SIZE else "smpl"
+    h1 = trained_robot(tracker) == "h1" or int(tracker.meta.get("obs_size", -1)) == HT.OBS_SIZE
+    return "h1" if h1 else "smpl"
 
 
 def summary_line(name: str, set_name: str, r: dict) -> str:

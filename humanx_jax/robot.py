@@ -244,6 +244,14 @@ def retarget_reactions(reactors, actors, predicted_actors=None, config=None, nam
 
 # --------------------------------------------------------------------------------------------
 # The H1 tracking policy
+def trained_robot(tracker) -> str | None:
+    """The ``tracker.robot`` a tracker checkpoint was trained for ("h1", "smpl"), from its meta
+    (the training libraries' record, else its config); None when neither says."""
+    m = tracker.meta
+    return (m.get("libraries") or {}).get("robot") or \
+        (m.get("config") or {}).get("tracker", {}).get("robot")
+
+
 def load_robot_tracker(path):
     """A ``humanx_jax.policy.Tracker`` trained for the H1 (``train/h1_tracker.py``'s checkpoint
     format: a tracker checkpoint whose observation/action sizes are the H1 env's).
@@ -259,8 +267,7 @@ def load_robot_tracker(path):
         trk = P.load_tracker(path)
     except ckpt.CheckpointError as e:
         raise ValueError(f"--robot-tracker {path}: {e}") from e
-    robot = (trk.meta.get("libraries") or {}).get("robot") or \
-        (trk.meta.get("config") or {}).get("tracker", {}).get("robot")
+    robot = trained_robot(trk)
     sizes = (int(trk.meta.get("obs_size", -1)), int(trk.meta.get("action_size", -1)))
     if (robot not in (None, "h1")) or sizes != (HT.OBS_SIZE, HT.ACTION_SIZE):
         raise ValueError(f"{path}: not an H1 tracker (robot {robot!r}, observation/action sizes "
