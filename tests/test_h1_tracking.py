@@ -202,33 +202,53 @@ def test_pelvis_assist_holds_the_robot_on_the_reference(lib, compiled):
 
 
 @pytest.mark.timeout(900)
-def test_train_tracker_h1_writes_a_loadable_checkpoint(tmp_path):
-    """Real Brax PPO on the H1 env (tiny config, tracker.robot=h1, 320 env steps: one epoch):
-    a checkpoint of the robot's sizes that loads as a tracker and acts, and the training-episode
-    rows (``log_training_metrics``, Brax's host callback) every half epoch."""
+def test_h1_campaign_chunk_trains_evaluates_and_mines(tmp_path):
+    """One chunk of ``humanx train campaign`` for the H1 (tiny config, tracker.robot=h1, real
+    Brax PPO for 320 env steps: one epoch, under the stage's pelvis assist): a checkpoint of the
+    robot's sizes that loads as a tracker and acts, the training-episode rows (Brax's host
+    callback) every half epoch, the held-out evaluation on the retargeted val clips at both
+    assist levels with issue 28's within-80-mm share, hard-negative weights over the training
+    clips, and the schedule's next stage."""
     code = textwrap.dedent(f"""
         import json
         import numpy as np
         from humanx_jax.config import load_config, to_dict
         from humanx_jax import policy as P
-        from train.tracker import train_tracker
+        from train.campaign import run_campaign
+        from train.tracker import build_libraries
         over = ["tracker.robot=h1", "tracker.synthetic_clips=12", "tracker.total_steps=320",
                 "tracker.epoch_steps=320", "data.cache_dir={tmp_path / 'cache'}"]
         cfg = load_config("tiny", over)
         assert to_dict(cfg)["tracker"]["robot"] == "h1"
         assert "robot" not in to_dict(load_config("tiny"))["tracker"]   # hashes unchanged
-        s = train_tracker(cfg, {str(tmp_path / 'run')!r}, progress=False)
-        assert s["env_steps"] == 320 and s["finished"], s
-        t = P.load_tracker({str(tmp_path / 'run' / 'checkpoints')!r})
+        run = {str(tmp_path / 'run')!r}
+        rows = run_campaign(run, "tiny", over, levels=(0.5, 0.0), stage_steps=320, hold=0.0,
+                            chunks=1, chunk_seconds=1e9, eval_frames=8, mine=True,
+                            test_clips=2, progress=False)
+        (row,) = rows
+        assert row["env_steps"] == 320 and row["assist"] == 0.5, row
+        t = P.load_tracker(run + "/checkpoints")
         assert t.meta["obs_size"] == 578 and t.meta["action_size"] == 19, t.meta
         assert t.meta["libraries"]["robot"] == "h1"
+        # trained under the stage's assist; a loaded tracker runs unassisted
+        assert t.meta["env"]["root_assist"] == 0.5 and t.env_config["root_assist"] == 0.0
         a = np.asarray(t.act(t.params, np.zeros((2, 578), np.float32)))
         assert a.shape == (2, 19) and np.all(np.isfinite(a)), a
-        every = [json.loads(x) for x in open({str(tmp_path / 'run' / 'metrics.jsonl')!r})]
+        every = [json.loads(x) for x in open(run + "/metrics.jsonl")]
         train = [r for r in every if "episode/length" in r]
         assert sorted(r["env_steps"] for r in train) == [160, 320], train
         assert all(1.0 <= r["episode/length"] <= r["episode_length_cap"] for r in train), train
-        print("OK", s.get("eval/episode_reward"))
+        for ev in (row["eval_unassisted"], row["eval_assisted"]):
+            val = ev["h1_synthetic_val"]
+            assert 0.0 <= val["within_80mm"] <= val["success"] <= 1.0, ev
+            assert ev["mean_success"] == val["success"], ev
+        train_lib, _, _ = build_libraries(cfg, 1.0)
+        w = np.load(run + "/clip_weights.npy")
+        assert w.shape == (train_lib.num_clips,) and set(np.unique(w)) <= {{1.0, 4.0}}, w
+        assert abs(np.mean(w == 4.0) - row["mined_failure_rate"]) < 1e-6, (w, row)
+        state = json.load(open(run + "/campaign.json"))
+        assert state == {{"stage": 1, "stage_start_steps": 320, "chunks": 1}}, state
+        print("OK", row["eval_unassisted"])
     """)
     env = dict(os.environ, JAX_PLATFORMS="cpu", PYTHONPATH=str(REPO),
                XLA_FLAGS=os.environ["HUMANX_TEST_XLA_FLAGS_OPT0"])   # quicker compiles

@@ -24,6 +24,11 @@ One command, run again and again (each run does ``--chunks`` chunks, each under
 held-out success and MPJPE at both assist levels, mined failure rate); ``RUN/campaign.png`` the
 success rate against env steps with the assist level. A crash loses at most the epoch in flight
 (checkpoints each epoch); a rerun picks up where ``campaign.json`` says.
+
+The Unitree H1's tracker (``--set tracker.robot=h1``) runs the same campaign: its pelvis assist
+is the same soft weld, the held-out sets are :func:`eval.tracking.robot_evaluation_sets` (the
+retargeted CMU trials and built-in val clips), and each set's row adds ``within_80mm``, the
+share tracked to the end within 80 mm (issue 28's bar).
 """
 
 from __future__ import annotations
@@ -77,11 +82,19 @@ def next_stage(st: CampaignState, levels: tuple[float, ...], env_steps: int, sta
 def heldout_library(cfg, scale: float, sets=EVAL_SETS, test_clips: int | None = 16):
     """The held-out sets of :func:`eval.tracking.evaluation_sets` named in ``sets`` (none with
     a mismatched prediction) as one motion library, so that one compiled rollout scores them
-    all. -> (MotionLib, {set: (first clip, end clip)})."""
+    all; for an H1 campaign (``tracker.robot=h1``) every set of
+    :func:`eval.tracking.robot_evaluation_sets` (``sets`` and ``scale`` unused).
+    -> (MotionLib or RobotMotionLib, {set: (first clip, end clip)})."""
     from envs import motion_lib as ML
     from eval import tracking as ET
 
-    all_sets = ET.evaluation_sets(cfg, scale, test_clips)
+    if cfg.tracker.robot == "h1":
+        from envs import h1_tracking as HT
+
+        all_sets, concatenate = ET.robot_evaluation_sets(cfg, test_clips), HT.concatenate
+        sets = tuple(all_sets)
+    else:
+        all_sets, concatenate = ET.evaluation_sets(cfg, scale, test_clips), ML.concatenate
     libs, spans, n = [], {}, 0
     for name in sets:
         if name in all_sets and not all_sets[name][1].get("mismatch"):
@@ -94,13 +107,14 @@ def heldout_library(cfg, scale: float, sets=EVAL_SETS, test_clips: int | None = 
 
         _, held, _ = build_libraries(cfg, scale)
         return held, {"heldout": (0, held.num_clips)}
-    return ML.concatenate(libs), spans
+    return concatenate(libs), spans
 
 
 def evaluate_checkpoint(ckpt_dir: Path, heldout, frames: int, assist: float) -> dict:
     """Success / MPJPE of the newest tracker checkpoint on the held-out sets at one assist
     level. heldout: :func:`heldout_library`'s (library, spans).
-    -> {set: {success, mpjpe_mm, mpjpe_all_mm}} plus "mean_success" (mean over the sets)."""
+    -> {set: {success, mpjpe_mm, mpjpe_all_mm (, within_80mm for an H1 tracker)}} plus
+    "mean_success" (mean over the sets)."""
     from envs import tracking as TR
     from eval import tracking as ET
     from humanx_jax.policy import load_tracker
@@ -115,6 +129,8 @@ def evaluate_checkpoint(ckpt_dir: Path, heldout, frames: int, assist: float) -> 
         m = ET.tracking_metrics(part, iv_every=10_000)
         out[name] = dict(success=m["success_rate"], mpjpe_mm=m["mpjpe_g"],
                          mpjpe_all_mm=m["mpjpe_g_all"])
+        if "success_within_80mm" in m:     # an H1 tracker: issue 28's bar
+            out[name]["within_80mm"] = m["success_within_80mm"]
     out["mean_success"] = float(np.mean([v["success"] for v in out.values()]))
     return out
 
