@@ -302,10 +302,13 @@ def _library_arrays(qpos: Sequence[np.ndarray], error: Sequence[np.ndarray]) -> 
 
 def build(reactors: Sequence[np.ndarray], actors: Sequence[np.ndarray | None],
           names: Sequence[str], predicted_actors: Sequence[np.ndarray | None] | None = None,
-          config: RT.RetargetConfig = RT.RetargetConfig()) -> RobotMotionLib:
+          config: RT.RetargetConfig = RT.RetargetConfig(),
+          retargeted: Sequence[tuple[np.ndarray, np.ndarray]] | None = None) -> RobotMotionLib:
     """Library of retargeted clips. reactors: (T_i, 22, 3) joints at 30 fps; actors: (T_i, 22,
     3) or None (a single-person clip: absent actor); predicted_actors: optional, same shapes
-    (default: the actor), all in the reactor's world frame; names: one per clip."""
+    (default: the actor), all in the reactor's world frame; names: one per clip; retargeted:
+    optional, per clip the (qpos (T_i, 26), error (T_i, 13)) that :func:`retarget_clips` gave
+    for these reactors under ``config`` (skips the inverse kinematics)."""
     n = len(reactors)
     if not (len(actors) == len(names) == n) or (predicted_actors is not None
                                                    and len(predicted_actors) != n):
@@ -313,8 +316,13 @@ def build(reactors: Sequence[np.ndarray], actors: Sequence[np.ndarray | None],
                          "must have one entry per clip")
     if n == 0:
         raise MotionFormatError("envs/h1_tracking.py: no clips given")
-    res = retarget_clips(reactors, names, config)
-    frames = _library_arrays([rt.qpos for rt in res], [rt.error for rt in res])
+    if retargeted is None:
+        retargeted = [(rt.qpos, rt.error) for rt in retarget_clips(reactors, names, config)]
+    if len(retargeted) != n or any(len(q) != len(r) or len(e) != len(r)
+                                   for (q, e), r in zip(retargeted, reactors)):
+        raise ValueError("envs/h1_tracking.py: retargeted must hold one (qpos, error) pair per "
+                         "clip, as long as its reactor")
+    frames = _library_arrays([q for q, _ in retargeted], [e for _, e in retargeted])
     bounds = np.concatenate([[0], np.cumsum([len(r) for r in reactors])])
     per, present = [], []
     for i, r in enumerate(reactors):

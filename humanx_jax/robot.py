@@ -297,9 +297,11 @@ def simulator(tracker, clips: int, frames: int, config=None, compiler_options=No
     and clip length T it runs (static); config: ``envs.retarget.RetargetConfig``;
     compiler_options: XLA options of the one compile (tests pass
     ``{"xla_backend_optimization_level": "0"}``).
-    -> ``run(reactors, actors, predicted_actors=None, seed=0)``: reactors, actors,
-    predicted_actors (N, T, 22, 3) as :func:`retarget_reaction`'s (the reference library is
-    ``envs.h1_tracking.build`` of them: the same retargeting and scene scaling); returns dict:
+    -> ``run(reactors, actors, predicted_actors=None, seed=0, retargeted=None)``: reactors,
+    actors, predicted_actors (N, T, 22, 3) as :func:`retarget_reaction`'s (the reference
+    library is ``envs.h1_tracking.build`` of them: the same retargeting and scene scaling;
+    retargeted: optional N (qpos (T, 26), error (T, 13)) pairs of :func:`retarget_reactions`
+    under the same config, which spares the inverse kinematics); returns dict:
     qpos (N, T, 26) simulated (frame 0 = the reference's), reference_qpos (N, T, 26), fell
     (N, T) bool, the frames where a fallen robot was reset onto the reference, seconds of the
     rollout (compile excluded). The rollout (``vmap`` over the clips of one ``lax.scan`` over
@@ -340,14 +342,15 @@ def simulator(tracker, clips: int, frames: int, config=None, compiler_options=No
             return jax.tree.map(lambda x: x[None], rollout(params, env, keys[0], 0))
         return jax.vmap(lambda k, c: rollout(params, env, k, c))(keys, jnp.arange(N))
 
-    def run(reactors, actors, predicted_actors=None, seed: int = 0) -> dict:
+    def run(reactors, actors, predicted_actors=None, seed: int = 0, retargeted=None) -> dict:
         r = [check_capture(x, f"reactor {i}") for i, x in enumerate(reactors)]
         if len(r) != N or any(len(x) != T for x in r):
             raise ValueError(f"robot.simulator: compiled for {N} clips of {T} frames, got "
                              f"{[len(x) for x in r]}")
         lib = HT.build(r, [np.asarray(a, np.float32) for a in actors],
                        [f"reaction {i}" for i in range(N)],
-                       None if predicted_actors is None else list(predicted_actors), config)
+                       None if predicted_actors is None else list(predicted_actors), config,
+                       retargeted)
         key = jax.random.PRNGKey(seed)
         keys = jax.vmap(lambda i: jax.random.fold_in(key, i))(jnp.arange(N))
         if "fn" not in state:
@@ -364,19 +367,22 @@ def simulator(tracker, clips: int, frames: int, config=None, compiler_options=No
 
 
 def simulate(reactor, actor, tracker, predicted_actor=None, config=None, seed: int = 0,
-             compiler_options=None) -> dict:
+             compiler_options=None, retargeted=None) -> dict:
     """The H1 on MJX following the retargeted reaction with a tracking policy: one clip of
     :func:`simulator`.
 
     reactor, actor, predicted_actor, config: as :func:`retarget_reaction`; tracker: a loaded
-    H1 tracker (:func:`load_robot_tracker`); compiler_options: as :func:`simulator`'s.
+    H1 tracker (:func:`load_robot_tracker`); compiler_options: as :func:`simulator`'s;
+    retargeted: optional (qpos (T, 26), error (T, 13)) of :func:`retarget_reaction` for this
+    reactor under ``config`` (not retargeted again).
     -> dict: qpos (T, 26) simulated (frame 0 = the reference's), reference_qpos (T, 26),
     events (E,) frames where a fallen robot was reset onto the reference, seconds (incl. compile).
     """
     t0 = time.time()
     r = check_capture(reactor, "reactor")
     run = simulator(tracker, 1, len(r), config, compiler_options)
-    out = run([r], [actor], None if predicted_actor is None else [predicted_actor], seed)
+    out = run([r], [actor], None if predicted_actor is None else [predicted_actor], seed,
+              None if retargeted is None else [retargeted])
     return dict(qpos=out["qpos"][0], reference_qpos=out["reference_qpos"][0],
                 events=np.nonzero(out["fell"][0])[0].astype(np.int64),
                 seconds=time.time() - t0)
@@ -410,7 +416,8 @@ def react_robot(reactor, actor, tracker=None, predicted_actor=None, config=None,
         qpos, kp, events = rt["qpos"], rt["keypoints"], np.zeros(0, np.int64)
         mode, note = "kinematic", KINEMATIC_NOTE
     else:
-        sim = simulate(reactor, actor, tracker, predicted_actor, config, seed, compiler_options)
+        sim = simulate(reactor, actor, tracker, predicted_actor, config, seed, compiler_options,
+                       retargeted=(rt["qpos"], rt["error"]))
         qpos, events = sim["qpos"], sim["events"]
         kp = np.asarray(RT.keypoints_from_qpos(RT.default_kinematics(), jnp.asarray(qpos)),
                         np.float32)

@@ -241,7 +241,7 @@ def test_h1_campaign_chunk_trains_evaluates_and_mines(tmp_path):
         for ev in (row["eval_unassisted"], row["eval_assisted"]):
             val = ev["h1_synthetic_val"]
             assert 0.0 <= val["within_80mm"] <= val["success"] <= 1.0, ev
-            assert ev["mean_success"] == val["success"], ev
+            assert ev["mean_success"] == val["within_80mm"], ev     # the H1's bar gates --hold
         train_lib, _, _ = build_libraries(cfg, 1.0)
         w = np.load(run + "/clip_weights.npy")
         assert w.shape == (train_lib.num_clips,) and set(np.unique(w)) <= {{1.0, 4.0}}, w

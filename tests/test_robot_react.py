@@ -148,7 +148,7 @@ def test_fallen_robot_is_put_back_on_the_reference(clip, kinematic, tmp_path):
     np.testing.assert_allclose(out["qpos"][1:T - 1], kinematic["qpos"][1:T - 1], atol=1e-5)
 
 
-def test_bad_input_errors(clip, tmp_path, monkeypatch):
+def test_bad_input_errors(clip, kinematic, tmp_path, monkeypatch):
     reactor, actor = clip
     with pytest.raises(ValueError, match="unknown robot 'g1'"):
         RB.check_robot("g1")
@@ -160,6 +160,11 @@ def test_bad_input_errors(clip, tmp_path, monkeypatch):
         RB.check_capture(reactor[:1], "short")
     with pytest.raises(MotionFormatError, match="height"):
         RB.check_capture(reactor * 100.0, "centimetres")
+    from envs import h1_tracking as HT
+
+    q, e = kinematic["reference_qpos"], np.zeros((T, len(RT.KEYPOINT_NAMES)), np.float32)
+    with pytest.raises(ValueError, match="one \\(qpos, error\\) pair per clip"):
+        HT.build([reactor], [actor], ["r"], retargeted=[(q[:-1], e[:-1])])
     with pytest.raises(FileNotFoundError, match="no H1 tracker checkpoint"):
         RB.load_robot_tracker(tmp_path / "none")
     from tests.physics_utils import random_tracker

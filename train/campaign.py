@@ -28,7 +28,8 @@ success rate against env steps with the assist level. A crash loses at most the 
 The Unitree H1's tracker (``--set tracker.robot=h1``) runs the same campaign: its pelvis assist
 is the same soft weld, the held-out sets are :func:`eval.tracking.robot_evaluation_sets` (the
 retargeted CMU trials and built-in val clips), and each set's row adds ``within_80mm``, the
-share tracked to the end within 80 mm (issue 28's bar).
+share tracked to the end within 80 mm (issue 28's bar), which is also the success that
+``--hold`` gates the stages on.
 """
 
 from __future__ import annotations
@@ -114,7 +115,8 @@ def evaluate_checkpoint(ckpt_dir: Path, heldout, frames: int, assist: float) -> 
     """Success / MPJPE of the newest tracker checkpoint on the held-out sets at one assist
     level. heldout: :func:`heldout_library`'s (library, spans).
     -> {set: {success, mpjpe_mm, mpjpe_all_mm (, within_80mm for an H1 tracker)}} plus
-    "mean_success" (mean over the sets)."""
+    "mean_success": the mean over the sets of ``success`` (tracked to the end), or for an H1
+    tracker of ``within_80mm`` (issue 28's bar), the figure that ``--hold`` gates on."""
     from envs import tracking as TR
     from eval import tracking as ET
     from humanx_jax.policy import load_tracker
@@ -131,7 +133,8 @@ def evaluate_checkpoint(ckpt_dir: Path, heldout, frames: int, assist: float) -> 
                          mpjpe_all_mm=m["mpjpe_g_all"])
         if "success_within_80mm" in m:     # an H1 tracker: issue 28's bar
             out[name]["within_80mm"] = m["success_within_80mm"]
-    out["mean_success"] = float(np.mean([v["success"] for v in out.values()]))
+    key = "within_80mm" if all("within_80mm" in v for v in out.values()) else "success"
+    out["mean_success"] = float(np.mean([v[key] for v in out.values()]))
     return out
 
 
