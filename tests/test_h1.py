@@ -144,7 +144,11 @@ def test_missing_model_folder_says_where_and_how(monkeypatch, tmp_path):
     with pytest.raises(FileNotFoundError, match="has no h1.xml.*HUMANX_H1_DIR"):
         h1.model_dir()
     monkeypatch.delenv(h1.ENV_VAR)
-    assert h1.model_dir() == h1.DEFAULT_DIR
+    if (h1.DEFAULT_DIR / "h1.xml").is_file():
+        assert h1.model_dir() == h1.DEFAULT_DIR
+    else:   # a checkout away from ../shared that finds the model through $HUMANX_H1_DIR only
+        with pytest.raises(FileNotFoundError, match="the default location"):
+            h1.model_dir()
 
 
 def test_steps_in_mjx_like_mujoco(model):
