@@ -158,6 +158,13 @@ class TrackerConfig:
     num_minibatches: int = 8
     num_updates_per_batch: int = 4
     learning_rate: float = 3e-4
+    # "constant" | "adaptive_kl": Brax's schedule, per minibatch: lr / 1.5 while the policy KL
+    # (summed over action dimensions, batch mean) is above 2 * desired_kl, lr * 1.5 while it is
+    # below desired_kl / 2, inside lr_bounds; it starts at learning_rate and the current lr is
+    # kept in the optimiser state, so a resumed chunk goes on from it
+    lr_schedule: str = "constant"
+    desired_kl: float = 0.01
+    lr_bounds: tuple[float, float] = (1e-5, 1e-3)
     entropy_cost: float = 1e-3
     discounting: float = 0.97
     gae_lambda: float = 0.95
@@ -310,6 +317,7 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 # does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
 _OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
                     ("tracker", "clip_weights"), ("tracker", "robot"),
+                    ("tracker", "lr_schedule"), ("tracker", "desired_kl"), ("tracker", "lr_bounds"),
                     ("data", "synthetic_version"),
                     ("planner_train", "actor_noise"))
 

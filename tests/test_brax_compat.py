@@ -163,6 +163,49 @@ def test_ppo_resume_carries_adams_state():
     assert not bad.restored
 
 
+def test_adaptive_kl_schedule_lowers_the_lr_and_resumes_from_it():
+    """tracker.lr_schedule=adaptive_kl goes to Brax's schedule through train.tracker.ppo_kwargs;
+    with a desired KL far below any update's, the lr falls by 1.5x per minibatch update to the
+    lower bound, and a resumed run starts from the saved lr (kept in Adam's state)."""
+    import dataclasses
+
+    from humanx_jax.config import TrackerConfig
+    from train.tracker import ppo_kwargs
+
+    tc = dataclasses.replace(TrackerConfig(), learning_rate=3e-3, lr_schedule="adaptive_kl",
+                             desired_kl=1e-9, lr_bounds=(1e-4, 1e-2), num_envs=16,
+                             batch_size=16, num_minibatches=4)
+    kw = {k: v for k, v in ppo_kwargs(tc, 20).items()
+          if k.startswith("learning_rate") or k == "desired_kl"}
+    assert kw["learning_rate_schedule"] == "ADAPTIVE_KL" and kw["desired_kl"] == 1e-9
+
+    def lr_of(state):
+        """inject_hyperparams(adam) keeps its hyperparameters as float scalars, by name: b1, b2,
+        eps, eps_root, learning_rate."""
+        floats = [float(x) for x in state
+                  if np.ndim(x) == 0 and np.issubdtype(np.asarray(x).dtype, np.floating)]
+        assert len(floats) == 5 and floats[:4] == pytest.approx([0.9, 0.999, 1e-8, 0.0]), floats
+        return floats[4]
+
+    with brax_compat.ppo_optimizer_state() as opt:
+        _, params, _ = _run_ppo(num_timesteps=1000, num_evals=2, **kw)
+    first = opt.latest()
+    # 16 updates of lr / 1.5 from 3e-3 reach the bound 1e-4 after 9 of them
+    assert lr_of(first) == pytest.approx(1e-4, rel=1e-5)
+    # resumed with a desired KL far above any update's: x 1.5 per update from the saved 1e-4
+    # (16 updates: 0.0657), not from this run's learning_rate 1e-3 (which would give 0.657)
+    grow = dict(kw, learning_rate=1e-3, desired_kl=1e9, learning_rate_schedule_min_lr=1e-6,
+                learning_rate_schedule_max_lr=1.0)
+    with brax_compat.ppo_optimizer_state(first) as opt2:
+        _, _, rewards = _run_ppo(num_timesteps=1000, num_evals=2, restore_params=params, **grow)
+    assert opt2.restored and lr_of(opt2.latest()) == pytest.approx(1e-4 * 1.5 ** 16, rel=1e-4)
+    assert all(np.isfinite(v) for _, v in rewards)
+    with pytest.raises(ValueError, match="lr_schedule"):
+        ppo_kwargs(dataclasses.replace(tc, lr_schedule="cosine"), 20)
+    with pytest.raises(ValueError, match="lr_bounds"):
+        ppo_kwargs(dataclasses.replace(tc, learning_rate=0.1), 20)
+
+
 def test_ppo_two_local_devices_subprocess():
     """The multi-device (pmap over 2 local devices) path, in a fresh process."""
     code = textwrap.dedent("""

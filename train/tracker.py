@@ -162,7 +162,18 @@ def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
         raise ValueError(f"tracker: batch_size*num_minibatches "
                          f"({tc.batch_size}*{tc.num_minibatches})"
                          f" must be a multiple of num_envs ({tc.num_envs})")
-    return dict(num_envs=tc.num_envs, episode_length=episode_length, unroll_length=tc.unroll_length,
+    schedules = {"constant": None, "adaptive_kl": "ADAPTIVE_KL"}
+    if tc.lr_schedule not in schedules:
+        raise ValueError(f"tracker.lr_schedule {tc.lr_schedule!r} is not one of "
+                         f"{list(schedules)}")
+    lo, hi = tc.lr_bounds
+    if tc.lr_schedule != "constant" and not 0 < lo <= tc.learning_rate <= hi:
+        raise ValueError(f"tracker.lr_bounds {tc.lr_bounds} must hold learning_rate "
+                         f"{tc.learning_rate} (0 < low <= learning_rate <= high)")
+    adaptive = {} if schedules[tc.lr_schedule] is None else dict(
+        learning_rate_schedule=schedules[tc.lr_schedule], desired_kl=tc.desired_kl,
+        learning_rate_schedule_min_lr=lo, learning_rate_schedule_max_lr=hi)
+    return dict(**adaptive,num_envs=tc.num_envs, episode_length=episode_length, unroll_length=tc.unroll_length,
                 batch_size=tc.batch_size, num_minibatches=tc.num_minibatches,
                 num_updates_per_batch=tc.num_updates_per_batch, learning_rate=tc.learning_rate,
                 entropy_cost=tc.entropy_cost, discounting=tc.discounting, gae_lambda=tc.gae_lambda,
