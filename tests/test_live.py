@@ -433,6 +433,10 @@ def test_two_clients_at_once_and_live_prompt(server, actor_clip):
         b.send(json.dumps({"type": "prompt", "text": "two people shake hands"}))
         stream(a, actor_clip, 30, 30)
         ra.pump(0.3)
+        # on a loaded machine the 60th frame's answer can come after 0.3 s: wait for it (bounded)
+        if not ra.frames or ra.frames[-1]["stats"]["source"]["accepted"] != 60:
+            ra.wait_for(lambda m: m["type"] == "frame"
+                        and m["stats"]["source"]["accepted"] == 60, 20.0)
         rb.pump(0.3)
     assert [e["code"] for e in rb.errors] == ["stream_busy"]
     for r in (ra, rb):
