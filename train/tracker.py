@@ -173,7 +173,8 @@ def ppo_kwargs(tc: TrackerConfig, episode_length: int) -> dict:
     adaptive = {} if schedules[tc.lr_schedule] is None else dict(
         learning_rate_schedule=schedules[tc.lr_schedule], desired_kl=tc.desired_kl,
         learning_rate_schedule_min_lr=lo, learning_rate_schedule_max_lr=hi)
-    return dict(**adaptive,num_envs=tc.num_envs, episode_length=episode_length, unroll_length=tc.unroll_length,
+    return dict(**adaptive, num_envs=tc.num_envs, episode_length=episode_length,
+                unroll_length=tc.unroll_length,
                 batch_size=tc.batch_size, num_minibatches=tc.num_minibatches,
                 num_updates_per_batch=tc.num_updates_per_batch, learning_rate=tc.learning_rate,
                 entropy_cost=tc.entropy_cost, discounting=tc.discounting, gae_lambda=tc.gae_lambda,
