@@ -46,8 +46,9 @@ text-motion evaluator's embedding of SMPL-22 joint motion (``eval.evaluator``); 
 keypoints at other proportions, so its motion is outside what the evaluator was trained on, and
 the retargeted human reference (the scaled targets) would only repeat the human row's numbers.
 
-No trained H1 policy ships, so the default robot row is kinematic (:data:`ROW`, the retargeted
-qpos; ``humanx_jax.robot.KINEMATIC_NOTE``); ``--robot-tracker CKPT`` adds :data:`PHYSICS_ROW`.
+The default robot row is kinematic (:data:`ROW`, the retargeted qpos;
+``humanx_jax.robot.KINEMATIC_NOTE``); ``--robot-tracker CKPT`` (or ``shipped``, the H1 policy in
+``humanx_jax/assets/h1_tracker``) adds :data:`PHYSICS_ROW`.
 """
 
 from __future__ import annotations
@@ -72,7 +73,7 @@ LIMIT_TOL = 1e-3          # rad beyond a joint range that counts as a violation
 POINT_GEOMS = {"L_foot": "left_foot3", "R_foot": "right_foot3", "head": "helmet"}
 NOTES = (
     f"{ROW}: the planner's reactions (the human kinematic row's, seed by seed) retargeted "
-    "onto the Unitree H1 (kinematic robot, no H1 tracker shipped). Physics and interaction "
+    "onto the Unitree H1 (kinematic robot: the retargeted qpos, not simulated). Physics and interaction "
     "metrics on the robot's collision geoms and points in the scene scaled to the robot "
     "(eval/robot.py); FID_cd and Div_cd against the ground truth retargeted the same way "
     f"({GT_ROW}). Reaction metrics (-) need the SMPL body the evaluator was trained on. "

@@ -383,7 +383,8 @@ def _robot_setup(robot: str | None, robot_tracker=None):
 
     RB.check_robot(robot)
     RB.check_model()
-    return RB.load_robot_tracker(robot_tracker) if robot_tracker else None
+    path = RB.robot_tracker_path(robot_tracker)      # a folder, "shipped" or None
+    return RB.load_robot_tracker(path) if path else None
 
 
 def robot_rows(reactors: list, test: dict, iv_every: int, tracker=None, window_latency=None,

@@ -239,7 +239,8 @@ def _robot_args(p: argparse.ArgumentParser, robot_help: str, tracker_use: str | 
     if tracker_use is not None:
         p.add_argument("--robot-tracker", dest="robot_tracker", default=None,
                        help="--robot h1: an H1 tracking policy checkpoint (humanx train tracker "
-                            f"--set tracker.robot=h1); {tracker_use}; none ships yet")
+                            f"--set tracker.robot=h1) or 'shipped' (humanx_jax/assets/"
+                            f"h1_tracker); {tracker_use}")
 
 
 def _add_react(sub):
@@ -254,7 +255,9 @@ def _add_react(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--frames", type=int, default=None, help="only the first N frames (30 fps)")
     p.add_argument("--physics", dest="physics", action="store_true", default=None,
-                   help="reactor from the MJX simulation (default: on when a tracker is present)")
+                   help="reactor from the MJX simulation (default: on when a tracker is present; "
+                        "with --robot h1: off, and --physics simulates the robot with the "
+                        "shipped H1 policy)")
     p.add_argument("--no-physics", dest="physics", action="store_false")
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
@@ -263,7 +266,7 @@ def _add_react(sub):
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
     _robot_args(p, "the reactor's body: human (default) or h1 (the Unitree H1: the planned "
-                   "reaction retargeted onto it; kinematic unless --robot-tracker)",
+                   "reaction retargeted onto it; kinematic unless --physics or --robot-tracker)",
                 "simulates the robot on MJX")
     p.set_defaults(func=_lazy("humanx_jax.react:cmd_react"))
 

@@ -11,9 +11,9 @@ kinematic plan. **Kinematic** (``--no-physics``, or no tracker): the planner's o
 reactor (Algorithm 1, a new window every k frames), video drawn with matplotlib.
 
 **Robot** (``--robot h1``): the planner's human reaction is retargeted onto the Unitree H1
-(:mod:`humanx_jax.robot`) and, with ``--robot-tracker PATH`` (an H1 tracking policy), simulated
-on MJX; without one the robot is the retargeted kinematic qpos ("kinematic robot, no H1 tracker
-shipped"). The npz holds the robot's qpos and keypoints (``robot.NPZ_KEYS``), the video the H1's
+(:mod:`humanx_jax.robot`) and, with ``--physics`` (the shipped H1 policy) or ``--robot-tracker
+PATH|shipped``, simulated on MJX; otherwise the robot is the retargeted kinematic qpos
+(``robot.KINEMATIC_NOTE``, the default for the robot). The npz holds the robot's qpos and keypoints (``robot.NPZ_KEYS``), the video the H1's
 meshes next to the actor (:func:`humanx_jax.render.robot_video`).
 
 Before either, the capture's floor and up direction are estimated over the whole capture and
@@ -205,7 +205,7 @@ def _react_kinematic_cmd(args, name, joints, calibration=None):
 
 def _react_robot_cmd(args, robot: str):
     """``humanx react --robot h1``: plan the human reaction, put it on the robot
-    (:mod:`humanx_jax.robot`: retargeted; simulated when ``--robot-tracker`` is given), write the
+    (:mod:`humanx_jax.robot`: retargeted; simulated with ``--physics`` / ``--robot-tracker``), write the
     npz (keys: ``robot.NPZ_KEYS``) and the video (the H1's meshes next to the actor)."""
     from humanx_jax import robot as RB
     from humanx_jax.data.loaders import load_actor
@@ -214,14 +214,10 @@ def _react_robot_cmd(args, robot: str):
     if getattr(args, "tracker", None):
         raise ValueError("--tracker is the human reactor's tracker; for the H1 pass "
                          "--robot-tracker PATH (an H1 tracking policy)")
-    path = getattr(args, "robot_tracker", None)
-    if getattr(args, "physics", None) and not path:
-        raise ValueError("--physics with --robot h1 needs --robot-tracker PATH: no H1 tracking "
-                         "policy ships yet (train one with `humanx train tracker --set "
-                         "tracker.robot=h1`)")
     RB.check_model()
-    trk = RB.load_robot_tracker(path) if path and getattr(args, "physics", None) is not False \
-        else None
+    path = RB.robot_tracker_path(getattr(args, "robot_tracker", None),
+                                 getattr(args, "physics", None))
+    trk = RB.load_robot_tracker(path) if path else None
     actor = load_actor(args.actor, fps=args.fps)
     RB.check_capture(actor.joints, str(args.actor))
     joints, cal, note = calibrate_actor(actor.joints, getattr(args, "calibration", None) or "auto")
@@ -235,7 +231,8 @@ def _react_robot_cmd(args, robot: str):
           f"{time.time() - t0:.1f} s")
     if trk is None:
         print(f"robot: {RB.KINEMATIC_NOTE} -- the H1's reaction is the retargeted kinematic "
-              "qpos (pass --robot-tracker PATH to simulate it with an H1 policy)", flush=True)
+              "qpos (--physics simulates it with the shipped H1 policy, --robot-tracker PATH "
+              "with another)", flush=True)
     else:
         print(f"robot: simulating the H1 on MJX with the tracker {path} (compiling once, "
               "~1 min on a CPU) ...", flush=True)

@@ -16,8 +16,12 @@ Pipeline (pure functions on host arrays; the JAX work inside is jit-compiled):
    (mean keypoint distance to the reference above the env's ``eval_threshold``) is put back on
    the reference at that frame and the frame is counted as a physics event, as the human
    reactor's path does.
-3. Without a policy the robot's reaction *is* the retargeted kinematic qpos: **kinematic robot,
-   no H1 tracker shipped** (no trained H1 policy ships yet; GPU training is pending).
+3. Without a policy the robot's reaction *is* the retargeted kinematic qpos (the **kinematic
+   robot**, the default). :func:`robot_tracker_path` resolves ``--robot-tracker`` /
+   ``--physics``: ``--robot-tracker shipped`` (or ``--physics`` alone) is the H1 policy that
+   ships in ``humanx_jax/assets/h1_tracker``, trained on the 2-core CPU; it tracks about half of
+   the held-out built-in clips to their end and none of the held-out CMU trials
+   (benchmarks/NOTES.md), so the kinematic robot stays the default.
 
 :func:`react_robot` runs 1 (+2) and returns the output dict; :func:`save_robot_npz` writes it
 (keys in ``NPZ_KEYS``). Errors: :func:`check_model` (no H1 model folder: FileNotFoundError naming
@@ -38,14 +42,15 @@ import numpy as np
 from humanx_jax.skeleton import FPS
 
 ROBOTS = ("h1",)
-KINEMATIC_NOTE = "kinematic robot, no H1 tracker shipped"
+KINEMATIC_NOTE = "kinematic robot: the retargeted qpos, not simulated"
+SHIPPED = "shipped"       # --robot-tracker shipped: the H1 policy in humanx_jax/assets/h1_tracker
 MIN_FRAMES = 2            # envs.motion_lib.MIN_CLIP_FRAMES: a frame to start on, one to track
 
 # What save_robot_npz writes (T frames, K = 13 robot keypoints: envs.retarget.KEYPOINT_NAMES).
 NPZ_KEYS = {
     "robot": "str: 'h1'",
     "mode": "str: 'physics' (simulated with an H1 tracker) or 'kinematic' (retargeted qpos)",
-    "note": "str: what the robot reaction is (e.g. 'kinematic robot, no H1 tracker shipped')",
+    "note": "str: what the robot reaction is (e.g. KINEMATIC_NOTE)",
     "fps": "float: 30",
     "robot_qpos": "(T, 26) float32 the robot's reaction: root position (m), root quaternion "
                   "(w, x, y, z), the 19 hinges (rad) in envs.h1.JOINT_NAMES order",
@@ -252,6 +257,35 @@ def trained_robot(tracker) -> str | None:
         (m.get("config") or {}).get("tracker", {}).get("robot")
 
 
+def default_robot_tracker_path() -> Path:
+    """The shipped H1 tracking policy's folder (``humanx_jax/assets/h1_tracker``; may not exist)."""
+    from humanx_jax import checkpoint as ckpt
+
+    return ckpt.ASSETS / "h1_tracker"
+
+
+def robot_tracker_path(tracker, physics: bool | None = None) -> Path | None:
+    """The H1 policy to simulate the robot with, from ``--robot-tracker`` and ``--physics``.
+
+    tracker: None, a checkpoint folder or ``"shipped"`` (:func:`default_robot_tracker_path`);
+    physics: ``--physics`` (True), ``--no-physics`` (False) or neither (None).
+    -> the folder, or None for the kinematic robot: kinematic unless a policy is named or
+    ``--physics`` is given (which then means the shipped one); ``--no-physics`` wins.
+    FileNotFoundError when the shipped policy is asked for and absent."""
+    if physics is False:
+        return None
+    if tracker is None and not physics:
+        return None
+    if tracker is None or str(tracker) == SHIPPED:
+        path = default_robot_tracker_path()
+        if not path.exists():
+            raise FileNotFoundError(f"no shipped H1 tracker at {path}; train one with `humanx "
+                                    "train tracker --set tracker.robot=h1` and pass "
+                                    "--robot-tracker RUN/checkpoints")
+        return path
+    return Path(tracker)
+
+
 def load_robot_tracker(path):
     """A ``humanx_jax.policy.Tracker`` trained for the H1 (``train/h1_tracker.py``'s checkpoint
     format: a tracker checkpoint whose observation/action sizes are the H1 env's).
@@ -260,7 +294,7 @@ def load_robot_tracker(path):
     from humanx_jax import checkpoint as ckpt
     from humanx_jax import policy as P
 
-    path = Path(path)
+    path = default_robot_tracker_path() if str(path) == SHIPPED else Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no H1 tracker checkpoint at {path}")
     try:

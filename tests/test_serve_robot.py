@@ -324,7 +324,7 @@ def test_cli_robot_choices_and_errors(capsys, monkeypatch, tmp_path):
         robot_for("g1")
     # --physics / --tracker drive the human reactor: refused with the robot, before any loading
     assert main(["serve", "--robot", "h1", "--physics", "--actor", "synthetic"]) == 2
-    assert "kinematic robot, no H1 tracker shipped" in capsys.readouterr().err
+    assert "kinematic robot: the retargeted qpos" in capsys.readouterr().err
     with pytest.raises(ValueError, match="--physics/--tracker"):
         robot_for("h1", tracker="runs/tracker")
     # no H1 model: the folder and the variable named

@@ -31,8 +31,9 @@ about the first reactor pelvis' ground point), so the robot stays at the planned
 the person it reacts to; the frames carry that scaled actor next to the robot
 (``robot.actor``) and the unscaled one in ``actor``.
 
-No trained H1 policy ships, so the robot is kinematic (``robot.KINEMATIC_NOTE``): its reaction is
-the retargeted qpos. A frame's robot is never NaN: a non-finite solve keeps the previous frame's
+The live robot is kinematic (``robot.KINEMATIC_NOTE``): its reaction is the retargeted qpos.
+(The shipped H1 policy, ``react --robot h1 --physics``, is not in the live loop: it tracks about
+half of the held-out clips, and the live loop's physics budget on the 2-core CPU is the human's.) A frame's robot is never NaN: a non-finite solve keeps the previous frame's
 solution (``robot_nan`` in the loop's statistics).
 
 This module: the viewer's ``LINKS``, the ``hello`` message's :func:`describe` and ``serve``'s
@@ -68,7 +69,7 @@ def robot_for(name: str | None, physics: bool | None = None,
               tracker: str | None = None) -> RB.RobotReactor | None:
     """``humanx serve``'s robot from ``--robot`` (``human``: None, the simulated/kinematic
     person). ValueError for an unknown name (``robot.check_robot``) or a physics option given
-    with the robot (no H1 tracking policy ships: the live robot is kinematic);
+    with the robot (the live robot is kinematic);
     FileNotFoundError without the H1 model (``robot.check_model``)."""
     if name in (None, "human"):
         return None
