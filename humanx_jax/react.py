@@ -13,8 +13,9 @@ reactor (Algorithm 1, a new window every k frames), video drawn with matplotlib.
 **Robot** (``--robot h1``): the planner's human reaction is retargeted onto the Unitree H1
 (:mod:`humanx_jax.robot`) and, with ``--physics`` (the shipped H1 policy) or ``--robot-tracker
 PATH|shipped``, simulated on MJX; otherwise the robot is the retargeted kinematic qpos
-(``robot.KINEMATIC_NOTE``, the default for the robot). The npz holds the robot's qpos and keypoints (``robot.NPZ_KEYS``), the video the H1's
-meshes next to the actor (:func:`humanx_jax.render.robot_video`).
+(``robot.KINEMATIC_NOTE``, the default for the robot). The npz holds the robot's qpos and
+keypoints (``robot.NPZ_KEYS``), the video the H1's meshes next to the actor
+(:func:`humanx_jax.render.robot_video`).
 
 Before either, the capture's floor and up direction are estimated over the whole capture and
 the actor moved so that its floor is at z = 0 and its up is +Z (``--calibration``, default
@@ -205,8 +206,8 @@ def _react_kinematic_cmd(args, name, joints, calibration=None):
 
 def _react_robot_cmd(args, robot: str):
     """``humanx react --robot h1``: plan the human reaction, put it on the robot
-    (:mod:`humanx_jax.robot`: retargeted; simulated with ``--physics`` / ``--robot-tracker``), write the
-    npz (keys: ``robot.NPZ_KEYS``) and the video (the H1's meshes next to the actor)."""
+    (:mod:`humanx_jax.robot`: retargeted; simulated with ``--physics`` / ``--robot-tracker``),
+    write the npz (keys: ``robot.NPZ_KEYS``) and the video (the H1's meshes next to the actor)."""
     from humanx_jax import robot as RB
     from humanx_jax.data.loaders import load_actor
 

@@ -32,9 +32,9 @@ the person it reacts to; the frames carry that scaled actor next to the robot
 (``robot.actor``) and the unscaled one in ``actor``.
 
 The live robot is kinematic (``robot.KINEMATIC_NOTE``): its reaction is the retargeted qpos.
-(The shipped H1 policy, ``react --robot h1 --physics``, is not in the live loop: it tracks about
-half of the held-out clips, and the live loop's physics budget on the 2-core CPU is the human's.) A frame's robot is never NaN: a non-finite solve keeps the previous frame's
-solution (``robot_nan`` in the loop's statistics).
+(The shipped H1 policy, ``react --robot h1 --physics``, is not in the live loop: it tracks only
+about half of the held-out clips.) A frame's robot is never NaN: a non-finite solve keeps the
+previous frame's solution (``robot_nan`` in the loop's statistics).
 
 This module: the viewer's ``LINKS``, the ``hello`` message's :func:`describe` and ``serve``'s
 :func:`robot_for`.
