@@ -74,8 +74,8 @@ POINT_GEOMS = {"L_foot": "left_foot3", "R_foot": "right_foot3", "head": "helmet"
 NOTES = (
     f"{ROW}: the planner's reactions (the human kinematic row's, seed by seed) retargeted "
     "onto the Unitree H1 (kinematic robot: the retargeted qpos, not simulated). Physics and "
-    "interaction metrics on the robot's collision geoms and points in the scene scaled to the robot "
-    "(eval/robot.py); FID_cd and Div_cd against the ground truth retargeted the same way "
+    "interaction metrics on the robot's collision geoms and points in the scene scaled to the "
+    "robot (eval/robot.py); FID_cd and Div_cd against the ground truth retargeted the same way "
     f"({GT_ROW}). Reaction metrics (-) need the SMPL body the evaluator was trained on. "
     "ms / window: the planner's (the same plans); ms / frame: retargeting one interaction, "
     "per frame.")

@@ -59,9 +59,9 @@ def test_shipped_h1_tracker_holds_the_robot_up():
     roll0 = track_clips(zero, lib, max_frames=FRAMES, runner=runner)   # one compile for both
     m, m0 = tracking_metrics(roll), tracking_metrics(roll0)
     up, up0 = roll["valid"].sum(1), roll0["valid"].sum(1)      # frames before a fall, per clip
-    # measured at release (benchmarks/NOTES.md, session 26) on these 8 clips x 120 frames:
-    # frames up 685 against 383 with the zero action, 3 of 8 clips tracked to the end (none
-    # with the zero action) at 34 mm mean keypoint error
+    # measured at release (benchmarks/NOTES.md, session 26) on these 8 clips x 150 frames, read
+    # at 120: frames up 685 against 383 with the zero action, 3 of 8 clips tracked to the end
+    # (none with the zero action); 34 mm mean keypoint error on the tracked ones at 150 frames
     assert np.all(np.isfinite(roll["sim"][roll["valid"]]))
     assert up.sum() > 1.5 * up0.sum(), (up, up0)
     assert m["success_rate"] >= 0.25 and m0["success_rate"] == 0.0, (m["per_clip"], m0["per_clip"])
