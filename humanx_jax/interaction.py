@@ -40,9 +40,10 @@ Per call (frame ``n = state.t``; the actor frame that arrives is frame n):
 4. **Failure** (physics): non-finite qpos/qvel, the pelvis more than ``fall_drop`` (0.4 m x
    scale) below the reference's, or the mean joint distance to the reference above
    ``fail_distance`` (0.5 m, PHC's evaluation rule) resets the humanoid to the standing pose at
-   the last good reactor's pelvis (ground position and heading), zero velocity; ``out["reset"]``
-   flags it and ``state.events`` counts it. The output is never NaN (a non-finite actor frame is
-   replaced by the previous one and flagged ``actor_bad``).
+   the last good reactor's pelvis (ground position and heading; 0.5 mm into the floor,
+   ``PLACE_LIFT``), zero velocity; ``out["reset"]`` flags it and ``state.events`` counts it. The
+   output is never NaN (a non-finite actor frame is replaced by the previous one and flagged
+   ``actor_bad``).
 5. Append the actor, the predicted actor and the reactor of frame n to the histories.
 6. **Robot** (``InteractionSystem(robot=humanx_jax.robot.RobotReactor())``, kinematic only): the
    reactor of frame n is put on the Unitree H1 by one warm-started IK step (the scene fixed at
@@ -106,6 +107,16 @@ def _standing_quats(yaw):
     """Local rotations of the relaxed standing pose facing ``yaw`` (jnp). yaw: () -> (22, 4)."""
     q = jnp.asarray(ML.standing_local_quats(0.0))
     return q.at[0].set(R.yaw_to_quat(jnp.asarray(yaw, jnp.float32)))
+
+
+# The humanoid is placed this far (m) above a standing reference at the start and after a reset:
+# negative, 0.5 mm into the floor. Standing exactly on z = 0, each sole's floor contact sits on
+# the solver's on/off boundary, so rounding decides whether it acts in the first substep:
+# programs that round differently (the per-frame live loop and the scanned rollout, on an AMD
+# EPYC) then parted by 5-16 cm one frame after a reset. 0.5 mm in, every sole contact is active
+# from the first substep in both, and they agree to ~1e-6 m in qpos. 2 mm above the floor did
+# the same for that pair but the landing bounced the standing body by up to 4 cm.
+PLACE_LIFT = -0.0005
 
 
 def standing_reference(xy, yaw, scale: float) -> ML.Frame:
@@ -229,8 +240,10 @@ class TrackerPhysics:
             return mjx.make_data(self.mx)
 
     def data_at(self, ref: ML.Frame):
-        """mjx.Data of the humanoid placed on ``ref`` (one frame) at rest (zero velocity)."""
-        qpos = H.qpos_from_pose(ref.local_quats, ref.joints[0]).astype(self.template.qpos.dtype)
+        """mjx.Data of the humanoid placed on ``ref`` (one frame) at rest (zero velocity),
+        raised by ``PLACE_LIFT`` (negative: 0.5 mm into the floor; see there)."""
+        root = ref.joints[0] + jnp.array([0.0, 0.0, PLACE_LIFT], ref.joints.dtype)
+        qpos = H.qpos_from_pose(ref.local_quats, root).astype(self.template.qpos.dtype)
         return self.template.replace(qpos=qpos, ctrl=H.hinge_targets(ref.local_quats)
                                      .astype(self.template.ctrl.dtype))
 

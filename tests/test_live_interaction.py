@@ -74,7 +74,10 @@ def test_live_kinematic_reactor_is_the_batch_reactor(online):
 def test_live_physics_reactor_is_the_batch_reactor(online):
     # a small random policy: a full-scale one throws the body about, and its contacts then grow
     # the rounding differences of the scanned and the per-frame programs (~1e-7) past 1e-5 m
-    # within a few frames (measured: 9 cm one frame after a reset)
+    # within a few frames (measured: 9 cm one frame after a reset). The reset pose stands
+    # PLACE_LIFT into the floor so that rounding cannot decide whether a sole touches it (at
+    # z = 0 exactly it did: 5 cm apart after a reset on an AMD EPYC); what remains is rounding
+    # growth, 1e-6-1.2e-5 m over 16 frames.
     nets, tp = tracker_params(hidden=(32, 32), seed=1, output_scale=0.1)
     from humanx_jax.interaction import TrackerPhysics
 
@@ -86,6 +89,6 @@ def test_live_physics_reactor_is_the_batch_reactor(online):
     assert planned == np.nonzero(want["replanned"])[0].tolist()
     assert np.abs(want["reactor"] - want["plan"]).max() > 1e-3        # simulated, not the plan
     assert want["reset"].sum() >= 2                                    # resets are followed too
-    np.testing.assert_allclose(reactor, want["reactor"], atol=1e-5)
+    np.testing.assert_allclose(reactor, want["reactor"], atol=1e-4)
     assert live.counts["physics_resets"] == int(want["reset"].sum())
     assert live.stats()["stepper"] == "physics"
