@@ -129,6 +129,15 @@ def build_spec(with_actor: bool = False, actor_scale: float = 1.0,
             spec.delete(g)
         for m in list(spec.meshes):
             spec.delete(m)
+    else:
+        missing = [m.file for m in spec.meshes
+                   if not (path.parent / (spec.meshdir or "") / m.file).is_file()]
+        if missing:
+            raise FileNotFoundError(
+                f"envs/h1.py: {path.parent / (spec.meshdir or '')} lacks {len(missing)} of the "
+                f"H1's {len(spec.meshes)} visual meshes (first: {missing[0]}); drawing the robot "
+                f"needs them (simulating and retargeting do not): point ${ENV_VAR} at Unitree's "
+                f"full folder, h1.xml with assets/")
     for g in spec.geoms:
         g.contype = 0
         g.conaffinity = 0

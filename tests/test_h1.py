@@ -6,6 +6,7 @@ CMU tests skip without ../shared/data/cmu; the mink test skips without mink (the
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import jax
@@ -149,6 +150,18 @@ def test_missing_model_folder_says_where_and_how(monkeypatch, tmp_path):
     else:   # a checkout away from ../shared that finds the model through $HUMANX_H1_DIR only
         with pytest.raises(FileNotFoundError, match="the default location"):
             h1.model_dir()
+
+
+def test_missing_meshes_are_one_clear_error_and_the_meshless_model_builds(monkeypatch, tmp_path):
+    """A folder with Unitree's h1.xml but not its assets/: the simulation model builds, drawing
+    the robot is a FileNotFoundError that says what is missing and where to point."""
+    shutil.copy(h1.model_dir() / h1.MODEL_FILE, tmp_path / h1.MODEL_FILE)
+    monkeypatch.setenv(h1.ENV_VAR, str(tmp_path))
+    bare = h1.build_model(meshes=False)
+    assert bare.nq == h1.NQ and bare.nu == h1.NUM_HINGES and bare.nmesh == 0
+    with pytest.raises(FileNotFoundError, match=r"lacks 21 of the H1's 21 visual meshes "
+                       r"\(first: pelvis.stl\).*HUMANX_H1_DIR"):
+        h1.build_model(meshes=True)
 
 
 def test_steps_in_mjx_like_mujoco(model):
