@@ -75,9 +75,9 @@ def test_live_physics_reactor_is_the_batch_reactor(online):
     # a small random policy: a full-scale one throws the body about, and its contacts then grow
     # the rounding differences of the scanned and the per-frame programs (~1e-7) past 1e-5 m
     # within a few frames (measured: 9 cm one frame after a reset). The reset pose stands
-    # PLACE_LIFT into the floor so that rounding cannot decide whether a sole touches it (at
-    # z = 0 exactly it did: 5 cm apart after a reset on an AMD EPYC); what remains is rounding
-    # growth, 1e-6-1.2e-5 m over 16 frames.
+    # 0.5 mm into the floor (interaction.PLACE_LIFT) so that rounding cannot decide whether a
+    # sole touches it (at z = 0 exactly it did: 5 cm apart after a reset on an AMD EPYC); what
+    # remains is rounding growth, 1e-6-1.2e-5 m over 16 frames.
     nets, tp = tracker_params(hidden=(32, 32), seed=1, output_scale=0.1)
     from humanx_jax.interaction import TrackerPhysics
 
