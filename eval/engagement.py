@@ -145,8 +145,9 @@ def _summary(rows: list[dict]) -> dict:
 def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
         frames: int = 150, max_clips: int = 32, seeds: int = 2, noise_seed: int = 0,
         version: int = 1, fid: bool = True, noise_cfg=None, progress: bool = True,
-        contact_clips: int | None = None) -> dict:
-    """Clean and noisy runs of a planner checkpoint (default: the shipped one). Returns
+        contact_clips: int | None = None, contact_guidance: float | None = None) -> dict:
+    """Clean and noisy runs of a planner checkpoint (default: the shipped one), with its
+    contact guidance or ``contact_guidance`` (``planner.contact``). Returns
     {"rows": {name: {measure: {"mean", "per_seed"}}}, "bars": {...}, "config": {...}}."""
     from eval import sweep
     from humanx_jax import skeleton as S
@@ -155,7 +156,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
 
     t_start = time.time()
     path = checkpoint or default_planner_path()
-    planner, params, stats, _ = sweep.load_model(path)
+    planner, params, stats, _ = sweep.load_model(path, contact_guidance)
     test = load_split(n_clips, data_seed, frames, max_clips, version, contact_clips)
     actor, gt, kinds = test["actor"], test["reactor"], test["kinds"]
     cfg = noise_cfg or noise.CameraNoise()
@@ -206,6 +207,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
             "config": {"checkpoint": str(path), "clips": len(actor), "frames": frames,
                        "seeds": seeds, "n_clips": n_clips, "data_seed": data_seed,
                        "noise_seed": noise_seed, "version": version,
+                       "contact_guidance": planner.cfg.diffusion.contact_guidance,
                        "contact_clips": int(sum(k in CONTACT_KINDS for k in kinds)),
                        "face_to_face_clips": int(sum(k in face_to_face_kinds() for k in kinds)),
                        "noise": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
@@ -236,11 +238,14 @@ def main(argv=None) -> int:
     p.add_argument("--noise-seed", type=int, default=0)
     p.add_argument("--synthetic-version", type=int, default=1)
     p.add_argument("--no-fid", action="store_true")
+    p.add_argument("--contact-guidance", type=float, default=None, metavar="STEP",
+                   help="interaction-field contact guidance step (planner/contact.py; 0: off; "
+                        "default: the checkpoint's)")
     p.add_argument("--json", default=None, help="write the result here")
     a = p.parse_args(argv)
     result = run(a.checkpoint, a.evaluator, a.n_clips, a.data_seed, a.frames, a.max_clips,
                  a.seeds, a.noise_seed, a.synthetic_version, fid=not a.no_fid,
-                 contact_clips=a.contact_clips)
+                 contact_clips=a.contact_clips, contact_guidance=a.contact_guidance)
     print(markdown(result))
     print(json.dumps(result["bars"]))
     print(json.dumps(result["config"]))

@@ -105,16 +105,19 @@ def _metrics(ev, reactor, gt_reactor, actor, texts, gt_cd_stats, iv_every: int, 
     return out
 
 
-def load_model(directory):
+def load_model(directory, contact_guidance: float | None = None):
     """(model, params, stats, meta) from a planner or baseline checkpoint folder (by its
-    metadata's ``kind``)."""
+    metadata's ``kind``); ``contact_guidance``: see ``planner.checkpoint.load_planner`` (planners
+    only)."""
     from humanx_jax import checkpoint as ckpt
 
     kind = ckpt.read_meta(directory).get("kind")
     if kind == "planner":
         from humanx_jax.planner.checkpoint import load_planner
 
-        return load_planner(directory)
+        return load_planner(directory, contact_guidance=contact_guidance)
+    if contact_guidance:
+        raise ValueError(f"{directory}: contact guidance is for planner checkpoints, not {kind}")
     from humanx_jax.baselines import KINDS
 
     if kind in KINDS:
@@ -312,14 +315,16 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
               frames: int = 120, seeds: int = 20, iv_every: int = 10, max_clips=None,
               progress: bool = True, physics=None, tracker=None,
               replan_every: int = DEFAULT_REPLAN_EVERY, robot: str | None = None,
-              robot_tracker=None, robot_compiler_options=None) -> dict:
+              robot_tracker=None, robot_compiler_options=None,
+              contact_guidance: float | None = None) -> dict:
     """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
     MJX (:func:`physics_react_fn`). With ``robot="h1"`` the kinematic row's reactions are also
     put on the Unitree H1 (``eval/robot.py``: the rows ``robot.GT_ROW``, ``robot.ROW`` and, with
     an H1 tracking policy ``robot_tracker``, ``robot.PHYSICS_ROW``; its rollout compiled with
-    ``robot_compiler_options``). Returns {"rows", "config", "seconds"}; "config" holds the
-    seconds of each row too."""
+    ``robot_compiler_options``); ``contact_guidance``: None keeps the checkpoint's
+    (``planner.contact``), a number sets it. Returns {"rows", "config", "seconds"}; "config"
+    holds the seconds of each row too."""
     from humanx_jax.checkpoint import DEFAULT_EVALUATOR, default_planner_path, use_physics
 
     if seeds < 2:
@@ -327,7 +332,8 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     t_start = time.time()
     physics, tracker = use_physics(physics, tracker)   # a missing tracker fails before any work
     robot_trk = _robot_setup(robot, robot_tracker)     # so do a missing model or H1 policy
-    planner, params, stats, meta = load_model(checkpoint or default_planner_path())
+    planner, params, stats, meta = load_model(checkpoint or default_planner_path(),
+                                              contact_guidance)
     test = load_test_split(n_clips, data_seed, frames, max_clips)
     # the text cache is read once: for the planner's condition and, when every clip has a
     # sentence, as the evaluator's text encoder too (it scores the same sentences)
@@ -365,6 +371,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
                        "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
                        "device": jax.devices()[0].device_kind,
                        "planner": str(checkpoint or default_planner_path()),
+                       "contact_guidance": planner.cfg.diffusion.contact_guidance,
                        "physics": bool(physics), "replan_every": replan_every,
                        "tracker": str(tracker) if physics else None,
                        "robot": robot, "robot_tracker": str(robot_tracker) if robot_trk
@@ -500,7 +507,8 @@ def cmd_eval(args):
                        physics=args.physics, tracker=args.tracker,
                        replan_every=args.replan_every,
                        robot=None if getattr(args, "robot", "human") == "human" else args.robot,
-                       robot_tracker=getattr(args, "robot_tracker", None))
+                       robot_tracker=getattr(args, "robot_tracker", None),
+                       contact_guidance=getattr(args, "contact_guidance", None))
     table = markdown_table(result)
     print(table)
     print(json.dumps(result["config"]), f"({result['seconds']:.0f} s)")

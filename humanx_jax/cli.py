@@ -205,6 +205,9 @@ def _add_eval(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int,
                    default=DEFAULT_REPLAN_EVERY, help="physics row: frames between plans")
+    p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
+                   metavar="STEP", help="the planner's interaction-field contact guidance step "
+                   "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's)")
     _robot_args(p, "h1: also the kinematic row's reactions on the Unitree H1, physics and "
                    "interaction metrics on the robot (eval/robot.py)",
                 "adds a row simulated on MJX")

@@ -69,6 +69,13 @@ class DiffusionConfig:
     # (planner/distill.py), guidance w folded in, ``student_steps`` network calls of batch B
     sampler: str = "ddpm"
     student_steps: int = 1       # network evaluations per window of the distilled sampler
+    # interaction-field contact guidance (planner/contact.py): gradient step size (0: off),
+    # gradient steps per guided prediction, the predicted-field value from which a wrist pair is
+    # pulled together, and how many of the chain's last noise levels are guided
+    contact_guidance: float = 0.0
+    contact_iters: int = 10
+    contact_gate: float = 0.3
+    contact_steps: int = 3
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
@@ -76,6 +83,8 @@ class DiffusionConfig:
         if self.student_steps < 1 or self.steps % self.student_steps:
             raise ValueError(f"diffusion.student_steps={self.student_steps} must divide "
                              f"diffusion.steps={self.steps}")
+        if self.contact_guidance < 0 or self.contact_iters < 0:
+            raise ValueError("diffusion.contact_guidance and contact_iters must be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -316,6 +325,8 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 # they hold their default, so the dict (and eval/table.py's model keys) of every config that
 # does not use them is what it was before they existed. ``from_dict`` fills the defaults back.
 _OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
+                    ("diffusion", "contact_guidance"), ("diffusion", "contact_iters"),
+                    ("diffusion", "contact_gate"), ("diffusion", "contact_steps"),
                     ("tracker", "clip_weights"), ("tracker", "robot"),
                     ("tracker", "lr_schedule"), ("tracker", "desired_kl"), ("tracker", "lr_bounds"),
                     ("data", "synthetic_version"),

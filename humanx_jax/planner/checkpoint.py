@@ -17,11 +17,14 @@ from humanx_jax import representation as rep
 from humanx_jax.planner.model import Planner
 
 
-def load_planner(directory, step=None, use_ema: bool = True):
+def load_planner(directory, step=None, use_ema: bool = True,
+                 contact_guidance: float | None = None):
     """(planner, params, stats, meta) from a planner checkpoint folder (training or shipped).
 
     params: the EMA weights when the checkpoint has them and ``use_ema`` (as float32); stats:
-    the feature normalisation {"mean", "std"} (FEATURE_DIM,) float32; meta: its metadata."""
+    the feature normalisation {"mean", "std"} (FEATURE_DIM,) float32; meta: its metadata.
+    contact_guidance: None keeps the checkpoint's ``diffusion.contact_guidance``; a number sets
+    it (``planner.contact``; 0 turns it off)."""
     from humanx_jax.config import from_dict
 
     meta = ckpt.read_meta(directory, step)
@@ -34,6 +37,8 @@ def load_planner(directory, step=None, use_ema: bool = True):
             f"{rep.FEATURE_DIM}")
     cfg = from_dict(meta["config"])
     planner = Planner(cfg)
+    if contact_guidance is not None:
+        planner = planner.with_contact_guidance(contact_guidance)
     state, meta, _ = ckpt.restore(directory, step=step)
     params = state["ema"] if use_ema and "ema" in state else state["params"]
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)

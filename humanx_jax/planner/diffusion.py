@@ -78,10 +78,12 @@ def guided_x0(apply: DenoiseFn, params, z_t, history, t, text, has_text, guidanc
 
 
 def sample(apply: DenoiseFn, params, sched: Schedule, history, text, has_text, rng,
-           future: int, guidance: float = 5.0, unroll: bool = False):
+           future: int, guidance: float = 5.0, unroll: bool = False, refine=None):
     """Full reverse chain from pure noise to a clean window.
 
-    history: (B, h, D) normalised clean history; text: (B, E); has_text: (B,).
+    history: (B, h, D) normalised clean history; text: (B, E); has_text: (B,); refine: optional
+    ``(x0 (B, future, D), t) -> x0`` applied to every guided prediction of step t (int32 scalar;
+    0 is the last step) before it is used (the planner's contact guidance, ``planner.contact``).
     Returns z0 (B, future, D). Pure and jit-able (``future`` and ``unroll`` must be static);
     ``unroll`` lays the T steps out flat, which lets XLA schedule across steps (faster at small
     batch on a GPU, longer to compile).
@@ -96,6 +98,8 @@ def sample(apply: DenoiseFn, params, sched: Schedule, history, text, has_text, r
         t = steps - 1 - i
         tt = jnp.full((b,), t, jnp.int32)
         x0 = guided_x0(apply, params, z, history, tt, text, has_text, guidance)
+        if refine is not None:
+            x0 = refine(x0, t)
         mean = sched.post_coef_x0[t] * x0 + sched.post_coef_zt[t] * z
         rng, kn = jax.random.split(rng)
         noise = jax.random.normal(kn, z.shape, z.dtype)

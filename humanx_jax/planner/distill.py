@@ -64,12 +64,13 @@ def ddim_step(sched: Schedule, z_t, x0, t, s):
 
 
 def sample_ddim(apply: DenoiseFn, params, sched: Schedule, history, text, has_text, rng,
-                future: int, n_steps: int, unroll: bool = False):
+                future: int, n_steps: int, unroll: bool = False, refine=None):
     """``n_steps`` deterministic steps from pure noise to a clean window, one ``apply`` each.
 
     apply(params, z_t (B, k, D), history, t (B,), text, text_mask (B,)) -> x0 (B, k, D);
     history: (B, h, D) normalised; text: (B, E); has_text: (B,) passed as the text mask.
     Level of step i: T-1 - i*T/n_steps (T = the schedule's length, divisible by ``n_steps``).
+    refine: optional ``(x0, t) -> x0`` applied to each prediction (``diffusion.sample``'s).
     Returns (B, future, D). Pure; ``future``, ``n_steps`` and ``unroll`` static.
     """
     b, _, d = history.shape
@@ -83,6 +84,8 @@ def sample_ddim(apply: DenoiseFn, params, sched: Schedule, history, text, has_te
     def body(i, z):
         t = jnp.full((b,), steps - 1 - i * stride, jnp.int32)
         x0 = apply(params, z, history, t, text, has_text)
+        if refine is not None:
+            x0 = refine(x0, t[0])
         return ddim_step(sched, z, x0, t, t - stride)
 
     return jax.lax.fori_loop(0, n_steps, body, z, unroll=n_steps if unroll else 1)

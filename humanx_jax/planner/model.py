@@ -18,7 +18,7 @@ import jax.numpy as jnp
 
 from humanx_jax import representation as rep
 from humanx_jax.config import Config
-from humanx_jax.planner import diffusion, distill
+from humanx_jax.planner import contact, diffusion, distill
 from humanx_jax.planner.denoiser import Denoiser, init_denoiser
 
 
@@ -84,20 +84,42 @@ class Planner:
         transform = rep.Transform(origin_xy (B, 2), yaw (B,))."""
         return rep.canonicalise(reactor, actor, reactor_rot, self.cfg.representation)
 
-    def sample_normalised(self, params, history_n, text, has_text, rng, guidance=None):
+    def sample_normalised(self, params, history_n, text, has_text, rng, guidance=None,
+                          stats=None):
         """Guided reverse chain. history_n: (B, h, D) normalised -> (B, k, D) normalised.
 
         ``diffusion.sampler`` picks the chain: ``ddpm``, the T-step guided DDPM chain, or
         ``distilled``, a distilled student's ``diffusion.student_steps`` network calls with the
-        guidance folded in (``planner.distill``; ``guidance`` may only repeat the folded w)."""
+        guidance folded in (``planner.distill``; ``guidance`` may only repeat the folded w).
+        With ``diffusion.contact_guidance`` > 0 the predictions of the chain's last
+        ``diffusion.contact_steps`` noise levels go through ``planner.contact.guide`` (it needs
+        ``stats``, the feature normalisation)."""
         d = self.cfg.diffusion
+        refine = None
+        if d.contact_guidance > 0:
+            if stats is None:
+                raise ValueError("contact guidance needs the feature stats")
+            refine = partial(self._contact, history_n=history_n, stats=stats)
         if d.sampler == "distilled":
             distill.folded_guidance(d.guidance, guidance)
             return distill.sample_ddim(self.apply, params, self.schedule, history_n, text,
-                                       has_text, rng, self.k, d.student_steps, d.unroll)
+                                       has_text, rng, self.k, d.student_steps, d.unroll, refine)
         g = self.cfg.diffusion.guidance if guidance is None else guidance
         return diffusion.sample(self.apply, params, self.schedule, history_n, text, has_text, rng,
-                                self.k, g, self.cfg.diffusion.unroll)
+                                self.k, g, self.cfg.diffusion.unroll, refine)
+
+    def _contact(self, x0, t, history_n, stats):
+        """Contact guidance on the predictions of the last ``diffusion.contact_steps`` levels."""
+        return jax.lax.cond(t < self.cfg.diffusion.contact_steps,
+                            lambda x: contact.guide(x, history_n, stats, self.cfg),
+                            lambda x: x, x0)
+
+    def with_contact_guidance(self, step: float, **fields) -> "Planner":
+        """This planner with contact guidance of step size ``step`` (0: off); ``fields``:
+        other ``diffusion.contact_*`` settings (``iters``, ``gate``, ``steps``)."""
+        extra = {f"contact_{k}": v for k, v in fields.items()}
+        diff = dataclasses.replace(self.cfg.diffusion, contact_guidance=float(step), **extra)
+        return Planner(dataclasses.replace(self.cfg, diffusion=diff))
 
     def sample_window(self, params, stats, reactor_hist, actor_hist, text, has_text, rng,
                       reactor_rot_hist=None, guidance=None):
@@ -110,7 +132,7 @@ class Planner:
         """
         z_hist, transform = self.featurise(reactor_hist, actor_hist, reactor_rot_hist)
         hist_n = jnp.clip(normalise(z_hist, stats), -HIST_CLIP, HIST_CLIP)
-        fut_n = self.sample_normalised(params, hist_n, text, has_text, rng, guidance)
+        fut_n = self.sample_normalised(params, hist_n, text, has_text, rng, guidance, stats)
         z_full = jnp.concatenate([z_hist, denormalise(fut_n, stats)], axis=1)
         r, a, q = rep.recover(z_full, transform, cfg=self.cfg.representation)
         return {"reactor": r[:, self.h:], "actor": a[:, self.h:], "reactor_rot": q[:, self.h:],
