@@ -126,3 +126,33 @@ def test_shipped_planner_window_reaches_the_actor_with_guidance():
                                    axis=-1).min())
     assert gaps[1] < gaps[0] - 0.1, gaps
     np.testing.assert_allclose(plans[2], plans[0], atol=1e-5)
+
+
+def test_distilled_sampler_guides_its_last_call():
+    """A one-step student's only call is its last: guidance applies there (tiny preset, random
+    weights, every wrist pair gated in), and the guided window differs from the plain one only
+    in the reactor block. With the untrained network's all-zero output (no rotation to
+    differentiate) the window passes unguided instead of as NaN."""
+    from humanx_jax.planner.model import Planner
+
+    planner = Planner(load_config("tiny", ["diffusion.sampler=distilled",
+                                           "diffusion.student_steps=1"]))
+    zero = planner.init(jax.random.PRNGKey(0))
+    params = jax.tree_util.tree_map(
+        lambda x: x + 0.05 * jax.random.normal(jax.random.PRNGKey(1), x.shape), zero)
+    stats = {"mean": jnp.zeros(rep.FEATURE_DIM), "std": jnp.ones(rep.FEATURE_DIM)}
+    hist, _ = _handshake_window()
+    hist = hist[:, -planner.h:]
+    text, has = jnp.ones((1, 384)), jnp.ones((1,))
+    guided_planner = planner.with_contact_guidance(0.05, gate=-1.0)
+
+    def both(p):
+        return [np.asarray(pl.sample_normalised(p, hist, text, has, jax.random.PRNGKey(1),
+                                                stats=stats)) for pl in (planner, guided_planner)]
+
+    plain, guided = both(params)
+    diff = np.abs(guided - plain)
+    assert np.isfinite(guided).all() and diff[..., L.reactor].max() > 1e-3
+    assert diff[..., L.actor].max() == 0 and diff[..., L.field].max() == 0
+    plain, guided = both(zero)
+    np.testing.assert_array_equal(guided, plain)

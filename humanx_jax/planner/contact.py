@@ -87,7 +87,8 @@ def guide(x0_n, hist_n, stats, cfg: Config):
 
     x0_n: (B, k, D) normalised predicted window; hist_n: (B, h, D) normalised history;
     stats: {"mean", "std"} (D,). Returns the guided (B, k, D), normalised. With
-    ``cfg.diffusion.contact_guidance`` = 0 it returns x0_n unchanged.
+    ``cfg.diffusion.contact_guidance`` = 0 it returns x0_n unchanged; so it does, per window, where
+    the guided result would not be finite.
     """
     d = cfg.diffusion
     if d.contact_guidance <= 0:
@@ -109,4 +110,8 @@ def guide(x0_n, hist_n, stats, cfg: Config):
         return f - jnp.clip(lr * grad(f, hist, w, target, cfg), -STEP_CLIP, STEP_CLIP)
 
     fut = jax.lax.fori_loop(0, d.contact_iters, step, fut)
-    return (fut - mean) / std
+    out = (fut - mean) / std
+    # A degenerate window (e.g. all-zero 6D features) has no rotation to differentiate: such a
+    # window is passed on unguided rather than as NaN.
+    ok = jnp.all(jnp.isfinite(out), axis=(-2, -1), keepdims=True)
+    return jnp.where(ok, out, x0_n)

@@ -70,7 +70,9 @@ def sample_ddim(apply: DenoiseFn, params, sched: Schedule, history, text, has_te
     apply(params, z_t (B, k, D), history, t (B,), text, text_mask (B,)) -> x0 (B, k, D);
     history: (B, h, D) normalised; text: (B, E); has_text: (B,) passed as the text mask.
     Level of step i: T-1 - i*T/n_steps (T = the schedule's length, divisible by ``n_steps``).
-    refine: optional ``(x0, t) -> x0`` applied to each prediction (``diffusion.sample``'s).
+    refine: optional ``(x0, j) -> x0`` applied to each prediction, j the number of calls after
+    this one (0: the last; as ``diffusion.sample``'s t, so "the last n levels" means the last n
+    calls here).
     Returns (B, future, D). Pure; ``future``, ``n_steps`` and ``unroll`` static.
     """
     b, _, d = history.shape
@@ -85,7 +87,7 @@ def sample_ddim(apply: DenoiseFn, params, sched: Schedule, history, text, has_te
         t = jnp.full((b,), steps - 1 - i * stride, jnp.int32)
         x0 = apply(params, z, history, t, text, has_text)
         if refine is not None:
-            x0 = refine(x0, t[0])
+            x0 = refine(x0, n_steps - 1 - i)
         return ddim_step(sched, z, x0, t, t - stride)
 
     return jax.lax.fori_loop(0, n_steps, body, z, unroll=n_steps if unroll else 1)

@@ -109,7 +109,8 @@ class Planner:
                                 self.k, g, self.cfg.diffusion.unroll, refine)
 
     def _contact(self, x0, t, history_n, stats):
-        """Contact guidance on the predictions of the last ``diffusion.contact_steps`` levels."""
+        """Contact guidance on the predictions of the last ``diffusion.contact_steps`` levels
+        (network calls, for a distilled sampler: its last call is always guided)."""
         return jax.lax.cond(t < self.cfg.diffusion.contact_steps,
                             lambda x: contact.guide(x, history_n, stats, self.cfg),
                             lambda x: x, x0)
