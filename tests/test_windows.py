@@ -120,6 +120,13 @@ def test_sampler_is_deterministic_and_reshuffles(dataset):
     it = iter(a)
     np.testing.assert_array_equal(next(it)["start"], a.batch(0)["start"])
     np.testing.assert_array_equal(next(it)["start"], a.batch(1)["start"])
+    # the thread pool's batches are batch(step), in order, from any start
+    pre = a.prefetch(5, workers=3)
+    for step in range(5, 15):
+        x, y = next(pre), a.batch(step)
+        for key in x:
+            np.testing.assert_array_equal(x[key], y[key])
+    pre.close()
 
 
 def test_sampler_text_callback_and_errors(dataset):

@@ -546,10 +546,14 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                unit="it", dynamic_ncols=True, mininterval=2.0)
     meter = ThroughputMeter()
     batch_arrays = in_flight = None
+    # host batches made ahead by a thread pool (the camera-noise augmentation costs ~0.2 s a
+    # batch of 256 spans on one core: without it the host, not the GPU, set the pace)
+    batches = data.prefetch(start_step // n_win)
     try:
         it = start_step
         while it < total and not stop["flag"]:
-            batch_arrays = shard_batch(train_arrays(data.batch(it // n_win)), mesh)
+            assert it % n_win == 0, (it, n_win)  # group g trains on batch g
+            batch_arrays = shard_batch(train_arrays(next(batches)), mesh)
             rollout = (it + n_win) > tc.phase_steps[0]
             rng, sk = jax.random.split(rng)
             variant = "rollout" if rollout else "supervised"
@@ -604,6 +608,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         print("\ninterrupted: writing a checkpoint")
         stop["flag"] = True
     finally:
+        batches.close()
         bar.close()
         signal.signal(signal.SIGTERM, old)
         meter.pause(train_state, int(train_state["step"]))

@@ -297,6 +297,28 @@ class WindowSampler:
             yield self.batch(step)
             step += 1
 
+    def prefetch(self, start: int = 0, workers: int | None = None):
+        """Batches ``start, start + 1, ...`` (forever, in order), each made ahead of time by a
+        pool of ``workers`` host threads (default: the host's cores less one, 1 to 16), up to
+        two per worker in flight. The same arrays as :meth:`batch` (each step's batch depends
+        only on (seed, step)); the camera-noise augmentation's NumPy work releases the GIL, so
+        the threads make batches in parallel while the devices train."""
+        import collections
+        import os
+        from concurrent.futures import ThreadPoolExecutor
+
+        workers = workers or max(1, min(16, (os.cpu_count() or 2) - 1))
+        pool = ThreadPoolExecutor(workers, thread_name_prefix="windows")
+        queue, nxt = collections.deque(), int(start)
+        try:
+            while True:
+                while len(queue) < 2 * workers:
+                    queue.append(pool.submit(self.batch, nxt))
+                    nxt += 1
+                yield queue.popleft().result()
+        finally:
+            pool.shutdown(wait=False, cancel_futures=True)
+
     def epoch(self, epoch: int):
         """The batches of one epoch, in order."""
         for j in range(self.batches_per_epoch):
