@@ -119,9 +119,13 @@ def test_warmup_distance_comes_from_the_planner_checkpoint():
     assert S.first_frame_distance([pair(1.0), pair(4.0), pair(2.0)]) == pytest.approx(2.0)
     with pytest.raises(ValueError, match="no clips"):
         S.first_frame_distance([])
-    # the shipped planner predates the field: it waits at the built-in data's 1.9 m
+    # the shipped planner (session 30) carries its training clips' median, 1.873 m; a
+    # checkpoint without the field waits at the constant fitted to the same data, 1.9 m
     meta = ckpt.read_meta(default_planner_path())
-    assert S.warmup_distance(from_dict(meta["config"])) == S.WARMUP_DISTANCE == 1.9
+    assert S.warmup_distance(from_dict(meta["config"])) == pytest.approx(1.873)
+    old = dict(meta["config"], representation={
+        k: v for k, v in meta["config"]["representation"].items() if k != "warmup_distance"})
+    assert S.warmup_distance(from_dict(old)) == S.WARMUP_DISTANCE == 1.9
 
     planner, params, stats = tiny_planner(history=4, future=8)
     cfg = planner.cfg
