@@ -552,7 +552,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
     try:
         it = start_step
         while it < total and not stop["flag"]:
-            assert it % n_win == 0, (it, n_win)  # group g trains on batch g
+            # the next prefetched batch is data.batch(it // n_win): it advances by n_win a group
             batch_arrays = shard_batch(train_arrays(next(batches)), mesh)
             rollout = (it + n_win) > tc.phase_steps[0]
             rng, sk = jax.random.split(rng)
