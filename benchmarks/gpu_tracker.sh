@@ -71,10 +71,11 @@ case $mode in
     [ -d "runs/$RUN/optimizer" ] && tar -C runs -cf "$OUT/$(basename $RUN)_optimizer.tar" "$RUN/optimizer"
     true ;;
   setup) ;;
-  sweep)
+  sweep)   # the JSON is rewritten after each row and the log goes to $OUT as it comes, so a
+           # sweep stopped by a timeout still returns the rows it finished
     t0=$(date +%s); rm -rf /tmp/sweep_report
-    hx eval --json "$OUT/sweep.json" --report /tmp/sweep_report "$@" 2>&1 | tr '\r' '\n' | grep -v warp \
-      | awk '(NR%20==0 || !/it\/s|s\/it/) {print; fflush()}' | tail -60
+    hx eval --json "$OUT/sweep.json" --report /tmp/sweep_report "$@" 2>&1 | stdbuf -oL tr "\r" "\n" | grep --line-buffered -v warp \
+      | awk '(NR%20==0 || !/it\/s|s\/it/) {print; fflush()}' | tee "$OUT/sweep.log" | tail -60
     echo "sweep wall: $(( $(date +%s) - t0 )) s"
     [ -d /tmp/sweep_report ] && tar -C /tmp -cf "$OUT/sweep_report.tar" sweep_report ;;
   eval)   # eval NAME=runs/.../checkpoints ... [--max-frames N]

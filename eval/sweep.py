@@ -316,15 +316,17 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
               progress: bool = True, physics=None, tracker=None,
               replan_every: int = DEFAULT_REPLAN_EVERY, robot: str | None = None,
               robot_tracker=None, robot_compiler_options=None,
-              contact_guidance: float | None = None) -> dict:
+              contact_guidance: float | None = None, on_row=None) -> dict:
     """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
     MJX (:func:`physics_react_fn`). With ``robot="h1"`` the kinematic row's reactions are also
     put on the Unitree H1 (``eval/robot.py``: the rows ``robot.GT_ROW``, ``robot.ROW`` and, with
     an H1 tracking policy ``robot_tracker``, ``robot.PHYSICS_ROW``; its rollout compiled with
     ``robot_compiler_options``); ``contact_guidance``: None keeps the checkpoint's
-    (``planner.contact``), a number sets it. Returns {"rows", "config", "seconds"}; "config"
-    holds the seconds of each row too."""
+    (``planner.contact``), a number sets it. Returns {"rows", "config", "seconds", "complete":
+    True}; "config" holds the seconds of each row too. ``on_row(partial)``, when given, is called
+    with the same dict (``"complete": False``, the rows so far) after each row, so that a sweep
+    stopped by a time limit keeps the rows it finished (``humanx eval --json`` writes it)."""
     from humanx_jax.checkpoint import DEFAULT_EVALUATOR, default_planner_path, use_physics
 
     if seeds < 2:
@@ -347,11 +349,31 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
     name = "ours" if meta.get("kind") == "planner" else str(meta.get("kind"))
     rows = {"ground truth": sweep_ground_truth(test, ev, seeds, iv_every, gt_cd)}
     seconds = {}
+
+    def result(complete: bool) -> dict:
+        return {"rows": rows,
+                "config": {"clips": len(test["actor"]), "frames": frames, "seeds": seeds,
+                           "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
+                           "device": jax.devices()[0].device_kind,
+                           "planner": str(checkpoint or default_planner_path()),
+                           "contact_guidance": planner.cfg.diffusion.contact_guidance,
+                           "physics": bool(physics), "replan_every": replan_every,
+                           "tracker": str(tracker) if physics else None,
+                           "robot": robot, "robot_tracker": str(robot_tracker) if robot_trk
+                           else None, "row_seconds": dict(seconds)},
+                "seconds": time.time() - t_start, "complete": complete}
+
+    def row_done():
+        if on_row is not None:
+            on_row(result(False))
+
+    row_done()
     t0 = time.time()
     kin = sweep_model(planner, params, stats, test, text, has, ev, seeds, iv_every, gt_cd,
                       progress=progress, desc="kinematic seeds", keep_reactors=bool(robot))
     rows[f"{name} (kinematic)"] = kin["metrics"]
     seconds["kinematic"] = time.time() - t0
+    row_done()
     if physics:
         t0 = time.time()
         react = physics_react_fn(planner, params, stats, test["actor"], text, has, tracker,
@@ -360,23 +382,14 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
                                                 iv_every, gt_cd, react_fn=react, progress=progress,
                                                 desc="physics seeds")["metrics"]
         seconds["physics"] = time.time() - t0
+        row_done()
     if robot:
         t0 = time.time()
         rows.update(robot_rows(kin["reactors"], test, iv_every, robot_trk,
                                kin["metrics"]["window_latency_ms_batch1"], progress,
                                robot_compiler_options))
         seconds["robot"] = time.time() - t0
-    return {"rows": rows,
-            "config": {"clips": len(test["actor"]), "frames": frames, "seeds": seeds,
-                       "n_clips": n_clips, "data_seed": data_seed, "iv_every": iv_every,
-                       "device": jax.devices()[0].device_kind,
-                       "planner": str(checkpoint or default_planner_path()),
-                       "contact_guidance": planner.cfg.diffusion.contact_guidance,
-                       "physics": bool(physics), "replan_every": replan_every,
-                       "tracker": str(tracker) if physics else None,
-                       "robot": robot, "robot_tracker": str(robot_tracker) if robot_trk
-                       else None, "row_seconds": seconds},
-            "seconds": time.time() - t_start}
+    return result(True)
 
 
 def _robot_setup(robot: str | None, robot_tracker=None):
@@ -502,20 +515,24 @@ def markdown_table(result: dict) -> str:
 
 
 def cmd_eval(args):
+    from humanx_jax.motion import atomic_write
+
+    def write_json(res):
+        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(res, indent=1)))
+
     result = run_sweep(args.checkpoint, args.evaluator, args.n_clips, args.data_seed,
                        args.frames, args.seeds, args.iv_every, args.max_clips,
                        physics=args.physics, tracker=args.tracker,
                        replan_every=args.replan_every,
                        robot=None if getattr(args, "robot", "human") == "human" else args.robot,
                        robot_tracker=getattr(args, "robot_tracker", None),
-                       contact_guidance=getattr(args, "contact_guidance", None))
+                       contact_guidance=getattr(args, "contact_guidance", None),
+                       on_row=write_json if args.json else None)
     table = markdown_table(result)
     print(table)
     print(json.dumps(result["config"]), f"({result['seconds']:.0f} s)")
     if args.json:
-        from humanx_jax.motion import atomic_write
-
-        atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(result, indent=1)))
+        write_json(result)
     if args.report:
         out = Path(args.report)
         out.mkdir(parents=True, exist_ok=True)

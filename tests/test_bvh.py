@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from humanx_jax import rotations as R
-from humanx_jax.data import bvh, ops
+from humanx_jax.data import bvh
 from humanx_jax.motion import MotionFormatError
 from humanx_jax.skeleton import (FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS,
                                  REST_POSITIONS, heading_direction, rest_offsets, standing_height)

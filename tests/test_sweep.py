@@ -52,8 +52,16 @@ def test_physics_sweep_adds_a_simulated_row(tmp_path, capsys):
     assert main(["eval", "--checkpoint", str(pdir), "--seeds", "1"]) == 2
     assert "at least 2 seeds" in capsys.readouterr().err
     tdir = random_tracker(tmp_path / "tracker", zero_policy=True)
+    partial = []   # what a sweep stopped by a time limit keeps: every finished row, in order
     res = run_sweep(pdir, n_clips=120, frames=24, seeds=2, iv_every=8, max_clips=2,
-                    progress=False, physics=True, tracker=tdir, replan_every=8)
+                    progress=False, physics=True, tracker=tdir, replan_every=8,
+                    on_row=lambda r: partial.append(json.loads(json.dumps(r))))
+    assert [list(p["rows"]) for p in partial] == [
+        ["ground truth"], ["ground truth", "ours (kinematic)"],
+        ["ground truth", "ours (kinematic)", "ours (physics)"]]
+    assert not any(p["complete"] for p in partial) and res["complete"]
+    assert partial[1]["rows"]["ours (kinematic)"] == json.loads(
+        json.dumps(res["rows"]["ours (kinematic)"]))
     phys, kin = res["rows"]["ours (physics)"], res["rows"]["ours (kinematic)"]
     assert res["config"]["physics"] and set(res["config"]["row_seconds"]) == {"kinematic",
                                                                                "physics"}

@@ -39,7 +39,6 @@ def bench_env(cfg, envs=(4096, 16384), steps: int = 100) -> list[dict]:
     import jax.numpy as jnp
     from mujoco import mjx
 
-    from envs import humanoid as H
     from humanx_jax import policy as P
     from train.tracker import env_config, env_kind
 

@@ -131,7 +131,6 @@ class _Feet:
         dist = float(np.linalg.norm(d))
         if dist < 0.02 and abs(_wrap(yaw - y0)) < 0.05:
             return t
-        period = gait.swing + gait.ds
         travel = math.atan2(d[1], d[0]) if dist > 1e-6 else y0
         if face == "travel" and dist > 0.7:
             if abs(_wrap(travel - y0)) > 0.9:

@@ -518,7 +518,6 @@ def _kind_back_away(sc: _Scene):
 
 
 def _kind_point_and_look(sc: _Scene):
-    rng = sc.rng
     D = sc.u(1.0, 2.0)
     fa, fr, t0, mode = _face_prelude(sc, D, max_time=1.5)
     tp = t0 + sc.u(0.2, 0.5)
