@@ -186,6 +186,15 @@ def _add_train(sub):
     p.set_defaults(func=_lazy("train.campaign:cmd_train_campaign"))
 
 
+def _contact_guidance_arg(p):
+    """``--contact-guidance STEP`` (eval, react, serve): the planner's opt-in contact guidance."""
+    p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
+                   metavar="STEP", help="the planner's interaction-field contact guidance step "
+                   "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's, off in "
+                   "the shipped planner; 0.08 brings hands together more often at some cost "
+                   "in foot skating, see docs/results.md)")
+
+
 def _add_eval(sub):
     """``humanx eval``: evaluation and the results table."""
     p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")
@@ -205,9 +214,7 @@ def _add_eval(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int,
                    default=DEFAULT_REPLAN_EVERY, help="physics row: frames between plans")
-    p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
-                   metavar="STEP", help="the planner's interaction-field contact guidance step "
-                   "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's)")
+    _contact_guidance_arg(p)
     _robot_args(p, "h1: also the kinematic row's reactions on the Unitree H1, physics and "
                    "interaction metrics on the robot (eval/robot.py)",
                 "adds a row simulated on MJX")
@@ -265,6 +272,7 @@ def _add_react(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
                    help=f"physics: frames between plans (default {DEFAULT_REPLAN_EVERY})")
+    _contact_guidance_arg(p)
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
@@ -291,6 +299,7 @@ def _add_serve(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--replan-every", type=int, default=DEFAULT_REPLAN_EVERY,
                    help="frames between plans")
+    _contact_guidance_arg(p)
     p.add_argument("--physics", dest="physics", action="store_true", default=None,
                    help="reactor from the MJX tracker (default: on when a tracker is present)")
     p.add_argument("--no-physics", dest="physics", action="store_false")

@@ -645,12 +645,14 @@ def tracker_physics(tracker, **kw) -> TrackerPhysics:
 
 def load_interaction(planner_path=None, tracker_path=None,
                      replan_every: int = DEFAULT_REPLAN_EVERY, physics: bool = True,
-                     compiler_options=None, guidance=None):
+                     compiler_options=None, guidance=None,
+                     contact_guidance: float | None = None):
     """(InteractionSystem, params, embed) from checkpoint folders.
 
     planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
     checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
-    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder).
+    (E,) text embedding (``TextEncoder.embed`` of the planner's encoder); contact_guidance:
+    the planner's contact guidance step (``planner.contact``; None: the checkpoint's, 0: off).
     """
     from pathlib import Path
 
@@ -659,7 +661,7 @@ def load_interaction(planner_path=None, tracker_path=None,
     from humanx_jax.policy import load_tracker
 
     path = Path(planner_path) if planner_path else ckpt.default_planner_path()
-    planner, p_params, stats, _ = load_planner(path)
+    planner, p_params, stats, _ = load_planner(path, contact_guidance=contact_guidance)
     tracker = None
     if physics or tracker_path:
         tpath = Path(tracker_path) if tracker_path else ckpt.default_tracker_path()

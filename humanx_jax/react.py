@@ -42,13 +42,14 @@ from humanx_jax.planner.checkpoint import load_online_planner  # noqa: F401
 
 
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,
-                  seed: int = 0) -> dict:
+                  seed: int = 0, contact_guidance: float | None = None) -> dict:
     """Run the jit-compiled interaction (planner + tracker + MJX) over an actor sequence.
 
     actor: (T, 22, 3) world joints at 30 fps; prompt: str or None.
     Returns the interaction's per-frame outputs as NumPy arrays (T, ...) (reactor, plan,
     target, qpos, reset, ...; see ``InteractionSystem.step``) plus rotations (T, 22, 4) the
     simulated reactor's local rotations, scale, seconds (including the compile).
+    contact_guidance: the planner's contact guidance step (None: the checkpoint's; 0: off).
     """
     import jax
     import jax.numpy as jnp
@@ -63,7 +64,7 @@ def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEF
     from humanx_jax.interaction import load_interaction
 
     system, params, embed = load_interaction(checkpoint, tracker, replan_every=replan_every,
-                                             physics=True)
+                                             physics=True, contact_guidance=contact_guidance)
     if actor.shape[0] < system.h + 1:
         raise ValueError(f"actor has {actor.shape[0]} frames; the planner needs at least "
                          f"{system.h + 1}")
@@ -179,7 +180,8 @@ def cmd_react(args):
 def _react_kinematic_cmd(args, name, joints, calibration=None):
     from humanx_jax.motion import Interaction, Motion, save_npz
 
-    online, _ = load_online_planner(args.checkpoint, args.seed)
+    online, _ = load_online_planner(args.checkpoint, args.seed,
+                                    getattr(args, "contact_guidance", None))
     t0 = time.time()
     out = online.react(joints, args.text or None, progress=True)
     seconds = time.time() - t0
@@ -225,7 +227,8 @@ def _react_robot_cmd(args, robot: str):
     print(note)
     joints = joints if args.frames is None else joints[: args.frames]
     RB.check_capture(joints, str(args.actor))
-    online, _ = load_online_planner(args.checkpoint, args.seed)
+    online, _ = load_online_planner(args.checkpoint, args.seed,
+                                    getattr(args, "contact_guidance", None))
     t0 = time.time()
     plan = online.react(joints, args.text or None, progress=True)
     print(f"planned the human reaction: {len(plan['plan_starts'])} planner windows in "
@@ -263,7 +266,8 @@ def _react_physics_cmd(args, name, joints, tracker, calibration=None):
     every = getattr(args, "replan_every", None) or DEFAULT_REPLAN_EVERY
     print(f"physics: tracker {tracker}, replanning every {every} frames (compiling once, "
           "~1-2 min on a CPU) ...", flush=True)
-    res = react_physics(joints, args.text or None, args.checkpoint, tracker, every, args.seed)
+    res = react_physics(joints, args.text or None, args.checkpoint, tracker, every, args.seed,
+                        getattr(args, "contact_guidance", None))
     text = (args.text,) if args.text else ()
     inter = Interaction(Motion(joints, name=name, text=text),
                         Motion(res["reactor"], rotations=res["rotations"], text=text,

@@ -156,3 +156,31 @@ def test_distilled_sampler_guides_its_last_call():
     assert diff[..., L.actor].max() == 0 and diff[..., L.field].max() == 0
     plain, guided = both(zero)
     np.testing.assert_array_equal(guided, plain)
+
+
+def test_react_and_serve_take_the_contact_guidance_flag(tmp_path):
+    """``humanx react --contact-guidance STEP`` (and ``serve``, ``eval``): the flag reaches the
+    planner the main job loads, and a handshake's reaction changes with it (0 is the shipped,
+    unguided one)."""
+    from humanx_jax.cli import build_parser, main
+    from humanx_jax.motion import Motion, load_npz, save_npz
+    from humanx_jax.planner.checkpoint import load_online_planner
+
+    online, _ = load_online_planner(contact_guidance=0.08)
+    assert online.planner.cfg.diffusion.contact_guidance == 0.08
+    assert load_online_planner()[0].planner.cfg.diffusion.contact_guidance == 0
+    for cmd in (["serve"], ["eval"]):
+        assert build_parser().parse_args(cmd + ["--contact-guidance", "0.08"]).contact_guidance \
+            == 0.08
+    clip = synth.generate_clip("handshake", 3)
+    actor = tmp_path / "actor.npz"
+    save_npz(actor, Motion(clip.actor.joints[:70], name="actor"))
+    wrists = []
+    for step in ("0", "0.08"):
+        out = tmp_path / f"r{step}.npz"
+        assert main(["react", "--actor", str(actor), "--out", str(out), "--no-physics",
+                     "--text", clip.text[0], "--contact-guidance", step]) == 0
+        r = load_npz(out).reactor.joints
+        assert np.isfinite(r).all() and r.shape == (70, 22, 3)
+        wrists.append(r[:, [20, 21]])
+    assert np.abs(wrists[1] - wrists[0]).max() > 1e-3

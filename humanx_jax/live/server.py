@@ -335,7 +335,8 @@ def cmd_serve(args):
 
     robot = robot_for(getattr(args, "robot", None), getattr(args, "physics", None),
                       getattr(args, "tracker", None))
-    online, _ = load_online_planner(args.checkpoint, args.seed)
+    online, _ = load_online_planner(args.checkpoint, args.seed,
+                                    getattr(args, "contact_guidance", None))
     tracker = None if robot is not None else tracker_for(getattr(args, "physics", None),
                                                          getattr(args, "tracker", None))
     live = LiveLoop(online, source, tracker=tracker, prompt=prompt,

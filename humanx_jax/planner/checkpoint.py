@@ -58,10 +58,11 @@ def prompt_embedder(planner: Planner):
     return enc.embed
 
 
-def load_online_planner(checkpoint=None, seed: int = 0):
-    """(OnlinePlanner, meta) from a checkpoint folder (default: the shipped planner)."""
+def load_online_planner(checkpoint=None, seed: int = 0, contact_guidance: float | None = None):
+    """(OnlinePlanner, meta) from a checkpoint folder (default: the shipped planner);
+    ``contact_guidance``: as in :func:`load_planner` (None: the checkpoint's)."""
     from humanx_jax.planner.online import OnlinePlanner
 
     path = Path(checkpoint) if checkpoint else ckpt.default_planner_path()
-    planner, params, stats, meta = load_planner(path)
+    planner, params, stats, meta = load_planner(path, contact_guidance=contact_guidance)
     return OnlinePlanner(planner, params, stats, prompt_embedder(planner), seed=seed), meta
