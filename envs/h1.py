@@ -1,8 +1,11 @@
 """The Unitree H1 as an MJX reactor body, built with ``mujoco.MjSpec`` from Unitree's MJCF.
 
 The model files are read from ``../shared/models/unitree_h1/`` (``h1.xml`` and its ``assets/``
-meshes, BSD-3-Clause, copyright Unitree Robotics: see the folder's LICENSE and README); they are
-not copied into the repository. Set ``HUMANX_H1_DIR`` to use another folder (:func:`model_dir`).
+meshes, BSD-3-Clause, copyright Unitree Robotics: see the folder's LICENSE and README), or from the
+folder ``$HUMANX_H1_DIR`` names. Where neither is there, ``envs/unitree_h1/`` (``BUNDLED_DIR``:
+Unitree's ``h1.xml`` and LICENSE, copied unchanged, without the 14 MB of meshes) serves: every
+simulation, retargeting and training path builds the model without meshes, and
+``humanx_jax.render`` draws the collision capsules instead (:func:`has_meshes`).
 
 What :func:`build_spec` changes on Unitree's MJCF, and what it keeps:
 
@@ -43,6 +46,7 @@ from humanx_jax import skeleton as S
 
 ENV_VAR = "HUMANX_H1_DIR"
 DEFAULT_DIR = Path(__file__).resolve().parents[1].parent / "shared" / "models" / "unitree_h1"
+BUNDLED_DIR = Path(__file__).resolve().parent / "unitree_h1"    # h1.xml + LICENSE, no meshes
 MODEL_FILE = "h1.xml"
 
 TIMESTEP = H.TIMESTEP
@@ -88,11 +92,14 @@ STAND_HINGES = np.array([0, 0, -0.4, 0.8, -0.4, 0, 0, -0.4, 0.8, -0.4, 0, 0, 0, 
 
 
 def model_dir() -> Path:
-    """The folder holding ``h1.xml``: ``$HUMANX_H1_DIR`` if set, else ``DEFAULT_DIR``.
+    """The folder holding ``h1.xml``: ``$HUMANX_H1_DIR`` if set, else ``DEFAULT_DIR`` when it
+    holds the model, else ``BUNDLED_DIR`` (the meshless copy in the package).
 
     Raises FileNotFoundError saying where it looked and how to point at another folder."""
     env = os.environ.get(ENV_VAR)
     d = Path(env).expanduser() if env else DEFAULT_DIR
+    if not env and not (d / MODEL_FILE).is_file() and (BUNDLED_DIR / MODEL_FILE).is_file():
+        d = BUNDLED_DIR
     how = (f"set {ENV_VAR} to the folder of Unitree's H1 MJCF (h1.xml and assets/ with its "
            f"meshes, e.g. mujoco_menagerie/unitree_h1)")
     src = f"${ENV_VAR}" if env else "the default location"
@@ -101,6 +108,15 @@ def model_dir() -> Path:
     if not (d / MODEL_FILE).is_file():
         raise FileNotFoundError(f"envs/h1.py: {d} ({src}) has no {MODEL_FILE}; {how}")
     return d
+
+
+def has_meshes() -> bool:
+    """Whether :func:`model_dir` has every visual mesh ``h1.xml`` names (what drawing the robot
+    with ``build_spec(meshes=True)`` needs)."""
+    path = model_dir() / MODEL_FILE
+    spec = mujoco.MjSpec.from_file(str(path)) if path.is_file() else None
+    return spec is not None and all((path.parent / (spec.meshdir or "") / m.file).is_file()
+                                    for m in spec.meshes)
 
 
 def build_spec(with_actor: bool = False, actor_scale: float = 1.0,

@@ -20,6 +20,7 @@ context anyway (see there).
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -35,6 +36,8 @@ from humanx_jax import skeleton as S  # noqa: E402
 REACTOR_RGBA = (0.84, 0.15, 0.16, 1.0)   # viz.REACTOR_COLOUR
 ACTOR_RGBA = (0.12, 0.47, 0.71, 0.85)    # viz.ACTOR_COLOUR
 ROBOT_RGBA = (0.22, 0.22, 0.25, 1.0)     # the H1's meshes: Unitree's black, lifted to be seen
+ROBOT_VISUAL_GROUP = 2                   # Unitree's visual meshes (a group drawn by default)
+ROBOT_COLLISION_GROUP = 3                # Unitree's collision geoms (drawn when no meshes)
 
 
 def _add_floor_and_sky(spec: mujoco.MjSpec) -> None:
@@ -79,14 +82,24 @@ def scene_model(scale: float = 1.0) -> mujoco.MjModel:
 def robot_scene_model(actor_scale: float = 1.0) -> mujoco.MjModel:
     """The Unitree H1 with its visual meshes (``envs.h1.build_spec(with_actor=True)``), the
     actor's mocap capsules sized for ``actor_scale`` (blue), floor and sky as :func:`scene_model`.
-    Raises FileNotFoundError naming the folder when the H1 model is missing (``envs.h1``)."""
+    Where the H1 folder has no meshes (``envs.h1.has_meshes``: the bundled meshless copy) the
+    robot is drawn with its collision geoms (Unitree's group 3, moved to the drawn group 2), with
+    a note on stderr. Raises FileNotFoundError naming the folder when the H1 model is missing
+    (``envs.h1``)."""
     from envs import h1
 
-    spec = h1.build_spec(with_actor=True, actor_scale=actor_scale, meshes=True)
+    meshes = h1.has_meshes()
+    if not meshes:
+        print(f"note: {h1.model_dir()} has no H1 meshes: the video draws the robot's collision "
+              f"geoms (set ${h1.ENV_VAR} to Unitree's full folder for its meshes)",
+              file=sys.stderr)
+    spec = h1.build_spec(with_actor=True, actor_scale=actor_scale, meshes=meshes)
     _add_floor_and_sky(spec)
     model = _compile_lit(spec)
     for g in range(model.ngeom):
-        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH:
+        if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH or (
+                not meshes and model.geom_group[g] == ROBOT_COLLISION_GROUP):
+            model.geom_group[g] = ROBOT_VISUAL_GROUP
             model.geom_rgba[g] = ROBOT_RGBA
             model.geom_matid[g] = -1
         elif model.geom_group[g] == H.ACTOR_GEOM_GROUP:

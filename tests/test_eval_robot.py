@@ -1,7 +1,7 @@
 """``humanx eval --robot h1``: the Unitree H1's physical and interaction metrics (eval/robot.py).
 
-Real MuJoCo model (Unitree's MJCF: ../shared/models/unitree_h1 or $HUMANX_H1_DIR; skipped
-without it), real JAX forward kinematics and real batched IK (envs/retarget.py) on the first
+Real MuJoCo model (Unitree's MJCF: ../shared/models/unitree_h1, $HUMANX_H1_DIR or the
+meshless copy envs/unitree_h1), real JAX forward kinematics and real batched IK (envs/retarget.py) on the first
 clips of a small built-in test split. The physics row (an H1 policy on MJX) is not run here: its
 batched rollout compiles for about a minute on the 2-core CPU; the rollout itself is
 ``humanx_jax.robot.simulator``, which tests/test_robot_react.py runs through ``simulate``.

@@ -1,6 +1,7 @@
 """The Unitree H1 model (envs/h1.py) and the JAX retargeting onto it (envs/retarget.py).
 
-Needs Unitree's MJCF in ../shared/models/unitree_h1 (or $HUMANX_H1_DIR): skipped without it.
+Unitree's MJCF from ../shared/models/unitree_h1 (or $HUMANX_H1_DIR), else the meshless copy in
+envs/unitree_h1 (so these run in a clean clone too); the mesh test skips without the meshes.
 CMU tests skip without ../shared/data/cmu; the mink test skips without mink (the dev extra).
 """
 
@@ -39,7 +40,14 @@ def model():
 
 @pytest.fixture(scope="module")
 def raw():
-    return mujoco.MjModel.from_xml_path(str(h1.model_dir() / h1.MODEL_FILE))
+    """Unitree's MJCF compiled as it is (its visual meshes left out: they carry no dynamics,
+    test_meshes_are_visual_only)."""
+    spec = mujoco.MjSpec.from_file(str(h1.model_dir() / h1.MODEL_FILE))
+    for g in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
+        spec.delete(g)
+    for m in list(spec.meshes):
+        spec.delete(m)
+    return spec.compile()
 
 
 def _compiled(config=RT.RetargetConfig(), batched=False, example=None, **kw):
@@ -128,6 +136,7 @@ def test_mocap_actor_does_not_collide(model):
     np.testing.assert_allclose(d.qacc, d0.qacc, atol=1e-6)
 
 
+@pytest.mark.skipif(not h1.has_meshes(), reason="the H1 folder has no meshes (the bundled copy)")
 def test_meshes_are_visual_only(model):
     full = h1.build_model(meshes=True)
     assert full.nmesh == 21 and model.nmesh == 0
@@ -147,9 +156,14 @@ def test_missing_model_folder_says_where_and_how(monkeypatch, tmp_path):
     monkeypatch.delenv(h1.ENV_VAR)
     if (h1.DEFAULT_DIR / "h1.xml").is_file():
         assert h1.model_dir() == h1.DEFAULT_DIR
-    else:   # a checkout away from ../shared that finds the model through $HUMANX_H1_DIR only
-        with pytest.raises(FileNotFoundError, match="the default location"):
-            h1.model_dir()
+    # away from ../shared: the meshless copy in the package, Unitree's file unchanged
+    monkeypatch.setattr(h1, "DEFAULT_DIR", tmp_path / "no_shared")
+    assert h1.model_dir() == h1.BUNDLED_DIR and not h1.has_meshes()
+    assert (h1.BUNDLED_DIR / "LICENSE").read_text().startswith("Copyright (c) 2016-2023")
+    bare = h1.build_model(meshes=False)
+    assert bare.nq == h1.NQ and bare.nu == h1.NUM_HINGES
+    with pytest.raises(FileNotFoundError, match="visual meshes"):
+        h1.build_model(meshes=True)
 
 
 def test_missing_meshes_are_one_clear_error_and_the_meshless_model_builds(monkeypatch, tmp_path):

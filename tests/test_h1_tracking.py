@@ -1,8 +1,8 @@
 """The H1 tracking env (envs/h1_tracking.py) and its PPO wiring (tracker.robot=h1).
 
 Real MJX and real Brax PPO on tiny configurations; every program compiled at XLA optimisation
-level 0 (one compile per shape). Needs Unitree's MJCF (../shared/models/unitree_h1 or
-$HUMANX_H1_DIR): skipped without it.
+level 0 (one compile per shape). Reads Unitree's MJCF (../shared/models/unitree_h1, $HUMANX_H1_DIR or the
+meshless copy envs/unitree_h1).
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ the H1 scene of humanx_jax/render.py, the react command's --robot option).
 Real retargeting (envs/retarget.py), real MuJoCo rendering and real MJX physics, on 24 frames of
 a built-in clip. The physics tests use a tiny freshly initialised H1 policy checkpoint (the
 format train/h1_tracker.py writes; no PPO run: its mean action is 0, i.e. PD on the retargeted
-reference) compiled at XLA optimisation level 0. Needs Unitree's MJCF
-(../shared/models/unitree_h1 or $HUMANX_H1_DIR): skipped without it.
+reference) compiled at XLA optimisation level 0. Reads Unitree's MJCF (../shared/models/unitree_h1, $HUMANX_H1_DIR or the
+meshless copy envs/unitree_h1).
 """
 
 from __future__ import annotations

@@ -6,8 +6,8 @@ WebSocket frames, in ``humanx bench serve``, and the CLI's errors.
 Real IK (envs/retarget.py's Gauss-Newton over the H1's kinematic tree, jit-compiled), real
 planner (configs/tiny.yaml, fresh weights: every plan is "keep standing", tests/physics_utils),
 real WebSocket server on 127.0.0.1. The moving-reactor checks run the online steps on a built-in
-clip's reactor. Needs Unitree's MJCF (../shared/models/unitree_h1 or $HUMANX_H1_DIR): skipped
-without it.
+clip's reactor. Reads Unitree's MJCF (../shared/models/unitree_h1, $HUMANX_H1_DIR or the
+meshless copy envs/unitree_h1).
 """
 
 from __future__ import annotations

@@ -3,8 +3,8 @@
 built-in set's held-out val clips it keeps the simulated H1 on its reference for longer than
 the same networks with a zero mean action (PD on the retargeted reference) do.
 
-Real retargeting, real MJX. Needs Unitree's MJCF (../shared/models/unitree_h1 or
-$HUMANX_H1_DIR): skipped without it.
+Real retargeting, real MJX. Reads Unitree's MJCF (../shared/models/unitree_h1, $HUMANX_H1_DIR or the
+meshless copy envs/unitree_h1).
 """
 
 from __future__ import annotations
