@@ -110,13 +110,26 @@ def model_dir() -> Path:
     return d
 
 
+def _missing_meshes(spec: mujoco.MjSpec, path: Path) -> list[str]:
+    """The mesh files ``spec`` (read from ``path``) names that are not on disk."""
+    return [m.file for m in spec.meshes
+            if not (path.parent / (spec.meshdir or "") / m.file).is_file()]
+
+
+def strip_meshes(spec: mujoco.MjSpec) -> mujoco.MjSpec:
+    """Delete the visual mesh geoms and mesh assets of ``spec`` (in place; returned)."""
+    for g in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
+        spec.delete(g)
+    for m in list(spec.meshes):
+        spec.delete(m)
+    return spec
+
+
 def has_meshes() -> bool:
     """Whether :func:`model_dir` has every visual mesh ``h1.xml`` names (what drawing the robot
     with ``build_spec(meshes=True)`` needs)."""
     path = model_dir() / MODEL_FILE
-    spec = mujoco.MjSpec.from_file(str(path)) if path.is_file() else None
-    return spec is not None and all((path.parent / (spec.meshdir or "") / m.file).is_file()
-                                    for m in spec.meshes)
+    return path.is_file() and not _missing_meshes(mujoco.MjSpec.from_file(str(path)), path)
 
 
 def build_spec(with_actor: bool = False, actor_scale: float = 1.0,
@@ -141,13 +154,9 @@ def build_spec(with_actor: bool = False, actor_scale: float = 1.0,
     spec.option.ls_iterations = H.SOLVER_LS_ITERATIONS
 
     if not meshes:
-        for g in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
-            spec.delete(g)
-        for m in list(spec.meshes):
-            spec.delete(m)
+        strip_meshes(spec)
     else:
-        missing = [m.file for m in spec.meshes
-                   if not (path.parent / (spec.meshdir or "") / m.file).is_file()]
+        missing = _missing_meshes(spec, path)
         if missing:
             raise FileNotFoundError(
                 f"envs/h1.py: {path.parent / (spec.meshdir or '')} lacks {len(missing)} of the "

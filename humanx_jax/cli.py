@@ -192,7 +192,7 @@ def _contact_guidance_arg(p):
                    metavar="STEP", help="the planner's interaction-field contact guidance step "
                    "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's, off in "
                    "the shipped planner; 0.08 brings hands together more often at some cost "
-                   "in foot skating, see docs/results.md)")
+                   "in foot skating, see README.md, 'The planner')")
 
 
 def _add_eval(sub):

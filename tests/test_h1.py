@@ -42,12 +42,7 @@ def model():
 def raw():
     """Unitree's MJCF compiled as it is (its visual meshes left out: they carry no dynamics,
     test_meshes_are_visual_only)."""
-    spec = mujoco.MjSpec.from_file(str(h1.model_dir() / h1.MODEL_FILE))
-    for g in [g for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH]:
-        spec.delete(g)
-    for m in list(spec.meshes):
-        spec.delete(m)
-    return spec.compile()
+    return h1.strip_meshes(mujoco.MjSpec.from_file(str(h1.model_dir() / h1.MODEL_FILE))).compile()
 
 
 def _compiled(config=RT.RetargetConfig(), batched=False, example=None, **kw):
