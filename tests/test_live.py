@@ -263,6 +263,36 @@ def test_loop_ticks_plans_and_guards_nan(online, actor_clip):
     assert frames[-1]["plan_frame"] is not None and frames[-1]["stats"]["plan_age_frames"] > 0
 
 
+def test_restart_ignores_the_old_clients_last_frame(online, actor_clip):
+    """A new client takes the stream: the old client's last frame must not start the new
+    warm-up, whether a frame comes between the restart and the new client's first frame, or a
+    frame read the source just before the restart (the race CI once caught)."""
+    from humanx_jax.live.protocol import ActorMessage
+
+    src = StreamSource()
+    live = LiveLoop(online, src, config=LoopConfig(replan_every=10))
+    ok = np.ones(22, np.float32)
+    for i in range(3):                                   # client A at actor_clip's place
+        assert src.push(ActorMessage(i / 30, actor_clip[i], ok), 10.0 + i / 30) == "ok"
+        live.tick(10.0 + i / 30)
+    moved = actor_clip[3] + np.float32([3.0, 0.0, 0.0])  # client B, 3 m away
+    read_before = src.latest(11.0)                       # a frame reads A's sample...
+    live.restart(since=11.0)                             # ...B's first frame arrives at 11.0
+    real_latest = src.latest
+    src.latest = lambda now: read_before                 # that frame goes on after the restart
+    f = live.tick(11.0)
+    src.latest = real_latest
+    assert f["actor"] is None and live.state is None     # A's frame started nothing
+    assert live.tick(11.01)["actor"] is None             # between restart and B's first frame
+    src.release(None)
+    assert src.push(ActorMessage(5.0, moved, ok), 11.0) == "ok"
+    f = live.tick(11.02)
+    np.testing.assert_allclose(f["actor"], moved, atol=1e-5)
+    warm = warmup_pose(moved)
+    assert np.linalg.norm(f["reactor"][0, :2] - warm[0, :2]) < 0.3   # in front of B, not A
+    assert live.counts["restarts"] == 1
+
+
 # ------------------------------------------------------------------ the real server
 
 def test_stream_basic_and_http(server, actor_clip):

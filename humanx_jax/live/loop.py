@@ -181,6 +181,7 @@ class LiveLoop:
             self._plan_age: int | None = None
             self.last_reactor = warmup_pose(standing_at((0.0, 0.0), 0.0), self.warmup_distance)
             self.last_seq = -1
+            self._since: float | None = None   # samples older than this are ignored (restart)
             self.generation = getattr(self, "generation", 0) + 1
             w = self.cfg.stats_window
             self._work, self._interval = deque(maxlen=w), deque(maxlen=w)
@@ -196,16 +197,22 @@ class LiveLoop:
             self.last_robot: dict | None = None   # the last frame's robot object
             self.last_error: str | None = None
 
-    def restart(self):
+    def restart(self, since: float | None = None):
         """Start a new interaction (a new actor took over the stream): forget both people's
         histories, the plans and the warm-up pose, so the next actor frame starts a fresh
         warm-up in front of that actor; frame numbers, counters and statistics carry on.
-        A plan still being computed for the old interaction is discarded (``generation``)."""
+        A plan still being computed for the old interaction is discarded (``generation``).
+
+        ``since`` (a ``time.perf_counter()`` arrival time): actor samples that arrived before
+        it belong to the old interaction and are not used, not even by a frame that read the
+        source just before this call, so the old client's last frame cannot start the new
+        warm-up; until a newer sample comes, frames carry no actor."""
         with self._lock:
             self.state = self.plan = self._info = None
             self._plan_age, self._t = None, 0
             self.next_plan_at = 0
             self.generation += 1
+            self._since = since
             self.counts["restarts"] = self.counts.get("restarts", 0) + 1
 
     def set_prompt(self, text: str | None):
@@ -317,6 +324,8 @@ class LiveLoop:
         now = t_work if now is None else now
         sample: ActorSample | None = self.source.latest(now)
         with self._lock:
+            if sample is not None and self._since is not None and sample.arrival < self._since:
+                sample = None                  # the previous interaction's (see restart)
             n = self.n
             if sample is None:
                 actor, reactor, plan_i = None, self.last_reactor, None

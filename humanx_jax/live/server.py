@@ -126,7 +126,8 @@ class LiveServer:
         if not hasattr(src, "set_calibration"):
             raise ProtocolError("no_calibration", f"{self.source_name} has no calibration")
         src.set_calibration(setting)
-        self.live.restart()
+        # a streamed frame was moved by the old calibration when it arrived: not reused
+        self.live.restart(since=time.perf_counter() if self.stream is not None else None)
         return src.calibrator.snapshot(full=True)
 
     # ---------------------------------------------------------------- WebSocket
@@ -204,7 +205,7 @@ class LiveServer:
                 raise ProtocolError("stream_busy", "another client is sending the actor stream; "
                                                    "frames from this client are ignored")
             if not owned:   # a new actor: a new interaction, not the last client's continued
-                self.live.restart()
+                self.live.restart(since=arrival)
             result = self.stream.push(parse_actor(msg), arrival)
             if result == "out_of_order":
                 raise ProtocolError("out_of_order", f"actor.t={msg['t']} is older than the last "
