@@ -145,9 +145,9 @@ def _summary(rows: list[dict]) -> dict:
 def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
         frames: int = 150, max_clips: int = 32, seeds: int = 2, noise_seed: int = 0,
         version: int = 1, fid: bool = True, noise_cfg=None, progress: bool = True,
-        contact_clips: int | None = None, contact_guidance: float | None = None) -> dict:
+        contact_clips: int | None = None, contact_guidance: float | dict | None = None) -> dict:
     """Clean and noisy runs of a planner checkpoint (default: the shipped one), with its
-    contact guidance or ``contact_guidance`` (``planner.contact``). Returns
+    contact guidance or ``contact_guidance`` (as in ``planner.checkpoint.load_planner``). Returns
     {"rows": {name: {measure: {"mean", "per_seed"}}}, "bars": {...}, "config": {...}}."""
     from eval import sweep
     from humanx_jax import skeleton as S
@@ -208,6 +208,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
                        "seeds": seeds, "n_clips": n_clips, "data_seed": data_seed,
                        "noise_seed": noise_seed, "version": version,
                        "contact_guidance": planner.cfg.diffusion.contact_guidance,
+                       "contact_root": planner.cfg.diffusion.contact_root,
                        "contact_clips": int(sum(k in CONTACT_KINDS for k in kinds)),
                        "face_to_face_clips": int(sum(k in face_to_face_kinds() for k in kinds)),
                        "noise": {k: getattr(cfg, k) for k in cfg.__dataclass_fields__},
@@ -224,6 +225,9 @@ def markdown(result: dict) -> str:
 
 
 def main(argv=None) -> int:
+    from humanx_jax.cli import _contact_guidance_arg
+    from humanx_jax.planner.checkpoint import contact_setting
+
     p = argparse.ArgumentParser(prog="python -m eval.engagement", description=__doc__.split(
         "\n")[0])
     p.add_argument("--checkpoint", default=None, help="planner folder (default: the shipped one)")
@@ -238,14 +242,12 @@ def main(argv=None) -> int:
     p.add_argument("--noise-seed", type=int, default=0)
     p.add_argument("--synthetic-version", type=int, default=1)
     p.add_argument("--no-fid", action="store_true")
-    p.add_argument("--contact-guidance", type=float, default=None, metavar="STEP",
-                   help="interaction-field contact guidance step (planner/contact.py; 0: off; "
-                        "default: the checkpoint's)")
+    _contact_guidance_arg(p)
     p.add_argument("--json", default=None, help="write the result here")
     a = p.parse_args(argv)
     result = run(a.checkpoint, a.evaluator, a.n_clips, a.data_seed, a.frames, a.max_clips,
                  a.seeds, a.noise_seed, a.synthetic_version, fid=not a.no_fid,
-                 contact_clips=a.contact_clips, contact_guidance=a.contact_guidance)
+                 contact_clips=a.contact_clips, contact_guidance=contact_setting(a))
     print(markdown(result))
     print(json.dumps(result["bars"]))
     print(json.dumps(result["config"]))

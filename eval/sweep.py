@@ -105,7 +105,7 @@ def _metrics(ev, reactor, gt_reactor, actor, texts, gt_cd_stats, iv_every: int, 
     return out
 
 
-def load_model(directory, contact_guidance: float | None = None):
+def load_model(directory, contact_guidance: float | dict | None = None):
     """(model, params, stats, meta) from a planner or baseline checkpoint folder (by its
     metadata's ``kind``); ``contact_guidance``: see ``planner.checkpoint.load_planner`` (planners
     only)."""
@@ -357,6 +357,7 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
                            "device": jax.devices()[0].device_kind,
                            "planner": str(checkpoint or default_planner_path()),
                            "contact_guidance": planner.cfg.diffusion.contact_guidance,
+                           "contact_root": planner.cfg.diffusion.contact_root,
                            "physics": bool(physics), "replan_every": replan_every,
                            "tracker": str(tracker) if physics else None,
                            "robot": robot, "robot_tracker": str(robot_tracker) if robot_trk
@@ -516,6 +517,7 @@ def markdown_table(result: dict) -> str:
 
 def cmd_eval(args):
     from humanx_jax.motion import atomic_write
+    from humanx_jax.planner.checkpoint import contact_setting
 
     def write_json(res):
         atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(res, indent=1)))
@@ -526,7 +528,7 @@ def cmd_eval(args):
                        replan_every=args.replan_every,
                        robot=None if getattr(args, "robot", "human") == "human" else args.robot,
                        robot_tracker=getattr(args, "robot_tracker", None),
-                       contact_guidance=getattr(args, "contact_guidance", None),
+                       contact_guidance=contact_setting(args),
                        on_row=write_json if args.json else None)
     table = markdown_table(result)
     print(table)

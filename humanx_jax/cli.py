@@ -187,12 +187,21 @@ def _add_train(sub):
 
 
 def _contact_guidance_arg(p):
-    """``--contact-guidance STEP`` (eval, react, serve): the planner's opt-in contact guidance."""
+    """``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` (eval,
+    react, serve, eval.engagement): the planner's opt-in contact guidance
+    (``planner.checkpoint.contact_setting`` turns them into the loaders' argument)."""
     p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
                    metavar="STEP", help="the planner's interaction-field contact guidance step "
                    "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's, off in "
                    "the shipped planner; 0.08 brings hands together more often at some cost "
                    "in foot skating, see README.md, 'The planner')")
+    p.add_argument("--contact-root", dest="contact_root", type=float, default=None,
+                   metavar="SCALE", help="the root velocity's share of the guidance step (default: "
+                   "the checkpoint's, 1: the reactor steps closer; 0: the root is held and only "
+                   "the arms reach, which keeps the feet planted)")
+    p.add_argument("--contact-iters", dest="contact_iters", type=int, default=None,
+                   metavar="N", help="gradient steps per guided prediction (default: the "
+                   "checkpoint's, 10; more reach further and cost planner time)")
 
 
 def _add_eval(sub):

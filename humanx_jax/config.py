@@ -71,11 +71,13 @@ class DiffusionConfig:
     student_steps: int = 1       # network evaluations per window of the distilled sampler
     # interaction-field contact guidance (planner/contact.py): gradient step size (0: off),
     # gradient steps per guided prediction, the predicted-field value from which a wrist pair is
-    # pulled together, and how many of the chain's last noise levels are guided
+    # pulled together, how many of the chain's last noise levels are guided, and the root
+    # velocity's share of the step (1: the reactor steps closer; 0: root held, the arms reach)
     contact_guidance: float = 0.0
     contact_iters: int = 10
     contact_gate: float = 0.3
     contact_steps: int = 3
+    contact_root: float = 1.0
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
@@ -83,8 +85,9 @@ class DiffusionConfig:
         if self.student_steps < 1 or self.steps % self.student_steps:
             raise ValueError(f"diffusion.student_steps={self.student_steps} must divide "
                              f"diffusion.steps={self.steps}")
-        if self.contact_guidance < 0 or self.contact_iters < 0:
-            raise ValueError("diffusion.contact_guidance and contact_iters must be >= 0")
+        if self.contact_guidance < 0 or self.contact_iters < 0 or self.contact_root < 0:
+            raise ValueError("diffusion.contact_guidance, contact_iters and contact_root must "
+                             "be >= 0")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -327,6 +330,7 @@ def load_config(name_or_path: str = "default", overrides: list[str] | None = Non
 _OMIT_AT_DEFAULT = (("diffusion", "sampler"), ("diffusion", "student_steps"), ("distill",),
                     ("diffusion", "contact_guidance"), ("diffusion", "contact_iters"),
                     ("diffusion", "contact_gate"), ("diffusion", "contact_steps"),
+                    ("diffusion", "contact_root"),
                     ("tracker", "clip_weights"), ("tracker", "robot"),
                     ("tracker", "lr_schedule"), ("tracker", "desired_kl"), ("tracker", "lr_bounds"),
                     ("data", "synthetic_version"),

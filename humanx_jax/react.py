@@ -38,7 +38,7 @@ from humanx_jax.checkpoint import (ASSETS, DEFAULT_PLANNER, DEFAULT_TRACKER,  # 
                                    TRACKER_ENV, default_planner_path, default_tracker_path,
                                    use_physics)
 from humanx_jax.config import DEFAULT_REPLAN_EVERY
-from humanx_jax.planner.checkpoint import load_online_planner  # noqa: F401
+from humanx_jax.planner.checkpoint import contact_setting, load_online_planner  # noqa: F401
 
 
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,
@@ -181,7 +181,7 @@ def _react_kinematic_cmd(args, name, joints, calibration=None):
     from humanx_jax.motion import Interaction, Motion, save_npz
 
     online, _ = load_online_planner(args.checkpoint, args.seed,
-                                    getattr(args, "contact_guidance", None))
+                                    contact_setting(args))
     t0 = time.time()
     out = online.react(joints, args.text or None, progress=True)
     seconds = time.time() - t0
@@ -228,7 +228,7 @@ def _react_robot_cmd(args, robot: str):
     joints = joints if args.frames is None else joints[: args.frames]
     RB.check_capture(joints, str(args.actor))
     online, _ = load_online_planner(args.checkpoint, args.seed,
-                                    getattr(args, "contact_guidance", None))
+                                    contact_setting(args))
     t0 = time.time()
     plan = online.react(joints, args.text or None, progress=True)
     print(f"planned the human reaction: {len(plan['plan_starts'])} planner windows in "
@@ -267,7 +267,7 @@ def _react_physics_cmd(args, name, joints, tracker, calibration=None):
     print(f"physics: tracker {tracker}, replanning every {every} frames (compiling once, "
           "~1-2 min on a CPU) ...", flush=True)
     res = react_physics(joints, args.text or None, args.checkpoint, tracker, every, args.seed,
-                        getattr(args, "contact_guidance", None))
+                        contact_setting(args))
     text = (args.text,) if args.text else ()
     inter = Interaction(Motion(joints, name=name, text=text),
                         Motion(res["reactor"], rotations=res["rotations"], text=text,

@@ -65,6 +65,14 @@ def test_guide_pulls_the_wrists_in_where_the_field_says_contact_and_only_there()
     np.testing.assert_array_equal(np.asarray(guide(off, hist, stats, _cfg(0.05))), np.asarray(off))
     np.testing.assert_array_equal(np.asarray(contact.guide(on, hist, stats, _cfg(0.0))),
                                   np.asarray(on))
+    # The root held (diffusion.contact_root 0): the root velocity features stay as they were,
+    # and the arms still reach, if not as far.
+    held_cfg = Config(diffusion=DiffusionConfig(contact_guidance=0.05, contact_root=0.0))
+    held = guide(on, hist, stats, held_cfg)
+    np.testing.assert_array_equal(np.asarray(held[..., L.root_vel]),
+                                  np.asarray(on[..., L.root_vel]))
+    assert after < _wrist_gap(hist, held) < before - 0.1
+    assert np.abs(np.asarray(pulled[..., L.root_vel] - on[..., L.root_vel])).max() > 1e-4
     # Forward kinematics of the guided rotations reaches too (what a tracker follows).
     w = contact.field_weights(on, 0.3)
     _, a = rep.recover_joints(hist)
@@ -91,6 +99,8 @@ def test_gate_and_config_fields():
 
     with pytest.raises(ValueError, match="contact_guidance"):
         load_config("default", ["diffusion.contact_guidance=-1"])
+    with pytest.raises(ValueError, match="contact_root"):
+        load_config("default", ["diffusion.contact_root=-0.5"])
 
 
 def test_shipped_planner_window_reaches_the_actor_with_guidance():
@@ -172,6 +182,19 @@ def test_react_and_serve_take_the_contact_guidance_flag(tmp_path):
     for cmd in (["serve"], ["eval"]):
         assert build_parser().parse_args(cmd + ["--contact-guidance", "0.08"]).contact_guidance \
             == 0.08
+    # --contact-root: the root held (0) or a share of the step; with it the loaders get a dict
+    from humanx_jax.planner.checkpoint import contact_setting
+
+    def setting(*flags):
+        return contact_setting(build_parser().parse_args(["serve", *flags]))
+
+    assert setting() is None and setting("--contact-guidance", "0.08") == 0.08
+    assert setting("--contact-root", "0") == {"root": 0.0}
+    both = setting("--contact-guidance", "0.08", "--contact-root", "0")
+    assert both == {"guidance": 0.08, "root": 0.0}
+    all3 = setting("--contact-guidance", "0.08", "--contact-root", "0", "--contact-iters", "20")
+    d = load_online_planner(contact_guidance=all3)[0].planner.cfg.diffusion
+    assert (d.contact_guidance, d.contact_root, d.contact_iters) == (0.08, 0.0, 20)
     clip = synth.generate_clip("handshake", 3)
     actor = tmp_path / "actor.npz"
     save_npz(actor, Motion(clip.actor.joints[:70], name="actor"))

@@ -320,7 +320,7 @@ def cmd_serve(args):
     from humanx_jax.live.loop import LoopConfig, single_threaded_kernels
 
     single_threaded_kernels()
-    from humanx_jax.planner.checkpoint import load_online_planner
+    from humanx_jax.planner.checkpoint import contact_setting, load_online_planner
 
     host = args.host
     if host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:
@@ -337,7 +337,7 @@ def cmd_serve(args):
     robot = robot_for(getattr(args, "robot", None), getattr(args, "physics", None),
                       getattr(args, "tracker", None))
     online, _ = load_online_planner(args.checkpoint, args.seed,
-                                    getattr(args, "contact_guidance", None))
+                                    contact_setting(args))
     tracker = None if robot is not None else tracker_for(getattr(args, "physics", None),
                                                          getattr(args, "tracker", None))
     live = LiveLoop(online, source, tracker=tracker, prompt=prompt,

@@ -18,13 +18,14 @@ from humanx_jax.planner.model import Planner
 
 
 def load_planner(directory, step=None, use_ema: bool = True,
-                 contact_guidance: float | None = None):
+                 contact_guidance: float | dict | None = None):
     """(planner, params, stats, meta) from a planner checkpoint folder (training or shipped).
 
     params: the EMA weights when the checkpoint has them and ``use_ema`` (as float32); stats:
     the feature normalisation {"mean", "std"} (FEATURE_DIM,) float32; meta: its metadata.
     contact_guidance: None keeps the checkpoint's ``diffusion.contact_guidance``; a number sets
-    it (``planner.contact``; 0 turns it off)."""
+    it (``planner.contact``; 0 turns it off); a dict sets ``diffusion.contact_*`` fields by their
+    short names ({"guidance": 0.08, "root": 0.0}; see :func:`contact_setting`)."""
     from humanx_jax.config import from_dict
 
     meta = ckpt.read_meta(directory, step)
@@ -38,12 +39,25 @@ def load_planner(directory, step=None, use_ema: bool = True,
     cfg = from_dict(meta["config"])
     planner = Planner(cfg)
     if contact_guidance is not None:
-        planner = planner.with_contact_guidance(contact_guidance)
+        spec = (dict(contact_guidance) if isinstance(contact_guidance, dict)
+                else {"guidance": contact_guidance})
+        planner = planner.with_contact_guidance(
+            spec.pop("guidance", cfg.diffusion.contact_guidance), **spec)
     state, meta, _ = ckpt.restore(directory, step=step)
     params = state["ema"] if use_ema and "ema" in state else state["params"]
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     stats = {k: jnp.asarray(v, jnp.float32) for k, v in state["stats"].items()}
     return planner, params, stats, meta
+
+
+def contact_setting(args) -> float | dict | None:
+    """The ``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` flags
+    (``cli``) as the ``contact_guidance`` argument of :func:`load_planner`: None (none given:
+    the checkpoint's), the step alone, or a dict of what was given ({"guidance": STEP,
+    "root": SCALE, "iters": N})."""
+    given = {k: getattr(args, f"contact_{k}", None) for k in ("guidance", "root", "iters")}
+    given = {k: v for k, v in given.items() if v is not None}
+    return given.get("guidance") if set(given) <= {"guidance"} else given
 
 
 def prompt_embedder(planner: Planner):
@@ -58,7 +72,8 @@ def prompt_embedder(planner: Planner):
     return enc.embed
 
 
-def load_online_planner(checkpoint=None, seed: int = 0, contact_guidance: float | None = None):
+def load_online_planner(checkpoint=None, seed: int = 0,
+                        contact_guidance: float | dict | None = None):
     """(OnlinePlanner, meta) from a checkpoint folder (default: the shipped planner);
     ``contact_guidance``: as in :func:`load_planner` (None: the checkpoint's)."""
     from humanx_jax.planner.online import OnlinePlanner

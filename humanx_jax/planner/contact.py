@@ -17,9 +17,11 @@ the plan.
   is at least ``contact_gate``: a clip whose plan predicts no contact is left alone.
 * **Target.** The actor's contact joints in the last history frame (what the camera saw), held
   over the window; the planner's predicted actor is not the target (its drift is the problem).
-* **What moves.** The reactor's root velocity (it steps closer), its local joint positions and
-  its 6D rotations, through both the position features and forward kinematics of the
-  rotations (so a tracker, which follows the rotations, reaches too). Never the actor features.
+* **What moves.** The reactor's root velocity (it steps closer; scaled by
+  ``diffusion.contact_root``, 0 holds the root so that only the arms reach), its local joint
+  positions and its 6D rotations, through both the position features and forward kinematics of
+  the rotations (so a tracker, which follows the rotations, reaches too). Never the actor
+  features.
 
 Off unless ``diffusion.contact_guidance`` (the step size) is above 0 (0.08 is the measured
 setting; figures in benchmarks/NOTES.md, session 29). Pure and jit-able.
@@ -103,7 +105,7 @@ def guide(x0_n, hist_n, stats, cfg: Config):
     target = jnp.broadcast_to(target, (target.shape[0], k, _N, 3))
     lr = (jnp.zeros(fut.shape[-1], fut.dtype).at[_L.local_pos].set(d.contact_guidance)
           .at[_L.rot6d].set(ROT_SCALE * d.contact_guidance)
-          .at[_L.root_vel].set(ROOT_SCALE * d.contact_guidance / k ** 2))
+          .at[_L.root_vel].set(d.contact_root * ROOT_SCALE * d.contact_guidance / k ** 2))
     grad = jax.grad(contact_loss)
 
     def step(_, f):

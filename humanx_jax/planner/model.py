@@ -117,7 +117,7 @@ class Planner:
 
     def with_contact_guidance(self, step: float, **fields) -> "Planner":
         """This planner with contact guidance of step size ``step`` (0: off); ``fields``:
-        other ``diffusion.contact_*`` settings (``iters``, ``gate``, ``steps``)."""
+        other ``diffusion.contact_*`` settings (``iters``, ``gate``, ``steps``, ``root``)."""
         extra = {f"contact_{k}": v for k, v in fields.items()}
         diff = dataclasses.replace(self.cfg.diffusion, contact_guidance=float(step), **extra)
         return Planner(dataclasses.replace(self.cfg, diffusion=diff))
