@@ -77,6 +77,10 @@ def _add_bench(sub):
     p.add_argument("--batch", type=int, nargs="*", default=[1, 1024])
     p.add_argument("--dtype", default=None, help="float32 | bfloat16 (default: the config's)")
     p.add_argument("--repeats", type=int, default=50)
+    p.add_argument("--variant", action="append", default=None, metavar="KEY=VALUE[,KEY=VALUE]",
+                   help="one more set of rows per config with these overrides on top of --set, "
+                   "timed in the same run (repeatable; e.g. --variant "
+                   "diffusion.contact_guidance=0.08,diffusion.contact_root=0)")
     p.add_argument("--json", action="store_true")
     p.set_defaults(func=_lazy("humanx_jax.planner.bench:bench_planner"))
 

@@ -233,3 +233,10 @@ def test_bench_planner_tiny_onestep(tmp_path, capsys):
         ("ddpm-8", 8, 1), ("distilled-1", 1, 1)]
     assert all(r["median_ms"] > 0 and r["frames_per_s"] > 0 for r in rows)
     assert rows[1]["config"] == "tiny-onestep"
+    # --variant: the same preset again with overrides (here the contact guidance), one run
+    guided = "diffusion.contact_guidance=0.08,diffusion.contact_root=0"
+    assert main(["bench", "planner", "--config", "tiny", "--batch", "1", "--repeats", "3",
+                 "--variant", guided, "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["variant"] for r in rows] == ["", guided]
+    assert all(r["median_ms"] > 0 for r in rows)

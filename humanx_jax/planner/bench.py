@@ -5,7 +5,9 @@ T-step guided reverse chain (conditional + unconditional branches as one batch),
 frames of both people in world coordinates. Weights are random (timing does not depend on them);
 inputs are random smooth motions, never zeros. A config whose ``diffusion.sampler`` is
 ``distilled`` times the distilled student's window (``student_steps`` calls of batch B, no CFG
-batch). ``--config a,b`` times several presets in one run (e.g. ``default,default-onestep``).
+batch). ``--config a,b`` times several presets in one run (e.g. ``default,default-onestep``), and
+each ``--variant KEY=VALUE,...`` adds rows of every preset with those overrides (e.g. the
+contact guidance on), so that the ratios come from one run.
 """
 
 from __future__ import annotations
@@ -88,17 +90,20 @@ def bench_planner(args):
     from humanx_jax.config import load_config
 
     rows = []
+    variants = [""] + list(getattr(args, "variant", None) or [])
     for name in [c for c in args.config.split(",") if c]:
-        cfg = load_config(name, args.set)
-        rows += bench_planner_config(cfg, tuple(args.batch), args.repeats, args.dtype)
+        for v in variants:
+            cfg = load_config(name, list(args.set or []) + [x for x in v.split(",") if x])
+            for r in bench_planner_config(cfg, tuple(args.batch), args.repeats, args.dtype):
+                rows.append(dict(r, variant=v))
     if args.json:
         print(json.dumps(rows, indent=1))
     else:
         wc = max([8] + [len(r["config"]) for r in rows])
         print(f"{'config':{wc}} {'sampler':11} {'batch':>6} {'dtype':9} {'compile s':>9} "
-              f"{'median ms':>10} {'p90 ms':>8} {'frames/s':>10}  device")
+              f"{'median ms':>10} {'p90 ms':>8} {'frames/s':>10}  device  variant")
         for r in rows:
             print(f"{r['config']:{wc}} {r['sampler']:11} {r['batch']:6d} {r['dtype']:9} "
                   f"{r['compile_s']:9.1f} {r['median_ms']:10.2f} {r['p90_ms']:8.2f} "
-                  f"{r['frames_per_s']:10.0f}  {r['device']}")
+                  f"{r['frames_per_s']:10.0f}  {r['device']}  {r['variant'] or '-'}")
     return 0
