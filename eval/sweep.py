@@ -316,14 +316,15 @@ def run_sweep(checkpoint=None, evaluator=None, n_clips: int = 2400, data_seed: i
               progress: bool = True, physics=None, tracker=None,
               replan_every: int = DEFAULT_REPLAN_EVERY, robot: str | None = None,
               robot_tracker=None, robot_compiler_options=None,
-              contact_guidance: float | None = None, on_row=None) -> dict:
+              contact_guidance: float | dict | None = None, on_row=None) -> dict:
     """Evaluate a planner (or baseline) checkpoint on the built-in test split, kinematically and,
     with ``physics`` (None: when a tracker checkpoint is available), also through the tracker and
     MJX (:func:`physics_react_fn`). With ``robot="h1"`` the kinematic row's reactions are also
     put on the Unitree H1 (``eval/robot.py``: the rows ``robot.GT_ROW``, ``robot.ROW`` and, with
     an H1 tracking policy ``robot_tracker``, ``robot.PHYSICS_ROW``; its rollout compiled with
     ``robot_compiler_options``); ``contact_guidance``: None keeps the checkpoint's
-    (``planner.contact``), a number sets it. Returns {"rows", "config", "seconds", "complete":
+    (``planner.contact``), a number sets its step, a dict its fields (as in
+    ``planner.checkpoint.load_planner``). Returns {"rows", "config", "seconds", "complete":
     True}; "config" holds the seconds of each row too. ``on_row(partial)``, when given, is called
     with the same dict (``"complete": False``, the rows so far) after each row, so that a sweep
     stopped by a time limit keeps the rows it finished (``humanx eval --json`` writes it)."""

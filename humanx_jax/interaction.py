@@ -646,13 +646,14 @@ def tracker_physics(tracker, **kw) -> TrackerPhysics:
 def load_interaction(planner_path=None, tracker_path=None,
                      replan_every: int = DEFAULT_REPLAN_EVERY, physics: bool = True,
                      compiler_options=None, guidance=None,
-                     contact_guidance: float | None = None):
+                     contact_guidance: float | dict | None = None):
     """(InteractionSystem, params, embed) from checkpoint folders.
 
     planner_path: planner checkpoint (default: the shipped one); tracker_path: tracker
     checkpoint (default: the shipped one; required when ``physics``); embed: prompt ->
     (E,) text embedding (``TextEncoder.embed`` of the planner's encoder); contact_guidance:
-    the planner's contact guidance step (``planner.contact``; None: the checkpoint's, 0: off).
+    the planner's contact guidance step (``planner.contact``; None: the checkpoint's, 0: off)
+    or a dict of its fields (``planner.checkpoint.load_planner``).
     """
     from pathlib import Path
 

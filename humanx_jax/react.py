@@ -42,14 +42,15 @@ from humanx_jax.planner.checkpoint import contact_setting, load_online_planner  
 
 
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,
-                  seed: int = 0, contact_guidance: float | None = None) -> dict:
+                  seed: int = 0, contact_guidance: float | dict | None = None) -> dict:
     """Run the jit-compiled interaction (planner + tracker + MJX) over an actor sequence.
 
     actor: (T, 22, 3) world joints at 30 fps; prompt: str or None.
     Returns the interaction's per-frame outputs as NumPy arrays (T, ...) (reactor, plan,
     target, qpos, reset, ...; see ``InteractionSystem.step``) plus rotations (T, 22, 4) the
     simulated reactor's local rotations, scale, seconds (including the compile).
-    contact_guidance: the planner's contact guidance step (None: the checkpoint's; 0: off).
+    contact_guidance: the planner's contact guidance step (None: the checkpoint's; 0: off) or
+    a dict of its fields (``planner.checkpoint.load_planner``).
     """
     import jax
     import jax.numpy as jnp
