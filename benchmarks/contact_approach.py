@@ -5,7 +5,8 @@ For every contact-kind clip of ``python -m eval.engagement``'s split (the same c
 batched planner), one line: the pelvis distance where the planned frames start, its minimum, and
 the closest wrists, for the ground-truth reactor and for the planner's, and the planner's pelvis
 distance at the frame where the ground truth's hands meet. A clip whose planned pelvis stays far
-never walked up; one that comes as close as the truth but keeps its wrists apart did not reach.
+never walked up; one that comes as close as the truth but keeps its wrists apart did not reach;
+"met" is ``eval.engagement.hands_meet`` (wrists within 0.15 m, pelvises at least 0.3 m apart).
 
     PYTHONPATH=. python benchmarks/contact_approach.py [--checkpoint C] [--contact-guidance 0.08
         --contact-root 0 --contact-iters 20] [--noisy] [--seed 0] [--json OUT.json]
@@ -62,6 +63,7 @@ def main(argv=None) -> int:
     h = planner.h
     pg, pr = _pelvis_gap(gt, actor)[:, h:], _pelvis_gap(reactor, actor)[:, h:]
     wg, wr = _wrist_gap(gt, actor)[:, h:], _wrist_gap(reactor, actor)[:, h:]
+    met = E.hands_meet(reactor, actor, h)
     rows = []
     for i, kind in enumerate(kinds):
         if kind not in E.CONTACT_KINDS:
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
                      "gt_wrists_m": float(wg[i].min()),
                      "start_m": float(pr[i, 0]), "closest_m": float(pr[i].min()),
                      "wrists_m": float(wr[i].min()), "at_gt_meet_m": float(pr[i, meet]),
-                     "met": bool(wr[i].min() <= E.MEET)})
+                     "met": bool(met[i])})
     print(f"{'clip':>4} {'kind':12} {'truth: start':>12} {'closest':>7} {'wrists':>6} | "
           f"{'plan: start':>11} {'closest':>7} {'wrists':>6} {'at truth meet':>13}")
     for r in rows:
@@ -81,7 +83,7 @@ def main(argv=None) -> int:
               f"{r['wrists_m']:6.2f} {r['at_gt_meet_m']:13.2f}")
     far = [r for r in rows if r["closest_m"] > r["gt_closest_m"] + 0.2]
     near_apart = [r for r in rows if r not in far and not r["met"]]
-    into = [r for r in rows if r["closest_m"] < 0.3]
+    into = [r for r in rows if r["closest_m"] < E.APART]
     summary = {"clips": len(rows), "met": sum(r["met"] for r in rows),
                "stayed_far": len(far), "close_but_apart": len(near_apart),
                "into_actor": len(into)}

@@ -12,7 +12,10 @@ filled as the live loop fills them, dropped frames repeated). Every measure is t
   over the planned frames, in the face-to-face kinds (:func:`face_to_face_kinds`);
 * ``wrists_m``: the closest wrist-to-wrist distance (any of the four pairs) in the contact kinds
   (:data:`CONTACT_KINDS` present in the split), and ``hands_meet``: the share of those clips whose
-  closest wrists come within :data:`MEET` (0.15 m);
+  wrists come within :data:`MEET` (0.15 m) in a frame where the two pelvises are at least
+  :data:`APART` (0.3 m) apart (a reactor that walks into the actor has not shaken hands; until
+  session 32 such clips counted as met), and ``into_actor``: the share whose pelvises came closer
+  than that;
 * ``fid``: FID of the reactions against the clean ground truth in the shipped evaluator's space
   (with a few dozen clips this is a rough number: the covariance has fewer samples than
   dimensions).
@@ -35,6 +38,8 @@ import numpy as np
 # is synth_locomotion's walk_up_greet (version-2 sets only).
 CONTACT_KINDS = ("handshake", "high_five", "walk_up_greet", "pass_object")
 MEET = 0.15      # m, closest wrist-to-wrist distance at which the hands meet
+APART = 0.3      # m, the pelvis distance below which the two bodies overlap (the truth's
+#                  closest in the contact clips is 0.57 m)
 _WRISTS = (20, 21)
 
 
@@ -83,6 +88,17 @@ def closest_wrists(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np
     return d.reshape(len(r), -1).min(axis=1)
 
 
+def hands_meet(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
+    """Whether, in some frame from ``start`` on, a reactor wrist is within :data:`MEET` of an
+    actor wrist while the pelvises are at least :data:`APART` apart.
+    reactor, actor: (N, T, 22, 3) -> (N,) bool."""
+    r = reactor[:, start:, list(_WRISTS)]
+    a = actor[:, start:, list(_WRISTS)]
+    wrists = np.linalg.norm(r[:, :, :, None] - a[:, :, None, :], axis=-1).min((2, 3))  # (N, T)
+    pelvis = np.linalg.norm(reactor[:, start:, 0, :2] - actor[:, start:, 0, :2], axis=-1)
+    return np.any((wrists <= MEET) & (pelvis >= APART), axis=1)
+
+
 def engagement(reactor: np.ndarray, actor: np.ndarray, kinds, start: int = 0) -> dict:
     """The measures of one set of reactions (see the module docstring), as plain floats.
     reactor, actor: (N, T, 22, 3) (actor: the clean one); kinds: N kind names."""
@@ -95,7 +111,9 @@ def engagement(reactor: np.ndarray, actor: np.ndarray, kinds, start: int = 0) ->
     if contact.any():
         w = closest_wrists(reactor[contact], actor[contact], start)
         out["wrists_m"] = float(w.mean())
-        out["hands_meet"] = float(np.mean(w <= MEET))
+        out["hands_meet"] = float(np.mean(hands_meet(reactor[contact], actor[contact], start)))
+        near = closest_approach(reactor[contact], actor[contact], start)
+        out["into_actor"] = float(np.mean(near < APART))
     return out
 
 
@@ -216,7 +234,7 @@ def run(checkpoint=None, evaluator=None, n_clips: int = 600, data_seed: int = 0,
 
 
 def markdown(result: dict) -> str:
-    keys = ["approach_m", "facing_deg", "wrists_m", "hands_meet", "fid"]
+    keys = ["approach_m", "facing_deg", "wrists_m", "hands_meet", "into_actor", "fid"]
     lines = ["| run | " + " | ".join(keys) + " |", "|" + " --- |" * (len(keys) + 1)]
     for name, row in result["rows"].items():
         cells = [f"{row[k]['mean']:.3g}" if k in row else "-" for k in keys]

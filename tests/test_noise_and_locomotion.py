@@ -158,6 +158,13 @@ def test_engagement_measures_on_constructed_cases():
     assert abs(w[0] - 0.05) < 1e-6 and w[1] > 0.5, w
     out = E.engagement(np.stack([meet, away]), a, ["handshake", "wave_back"])
     assert out["hands_meet"] == 1.0 and abs(out["wrists_m"] - 0.05) < 1e-6
+    assert out["into_actor"] == 0.0
+    # wrists that meet because the reactor walked into the actor do not count
+    inside = np.repeat(_standing(0.1, 0.0, np.pi)[None], T, 0)
+    inside[5:, 21] = actor[5:, 21]
+    walked_in = E.engagement(np.stack([meet, inside]), a, ["handshake", "high_five"])
+    assert walked_in["hands_meet"] == 0.5 and walked_in["into_actor"] == 0.5
+    assert list(E.hands_meet(np.stack([meet, inside]), a)) == [True, False]
     assert 85.0 < out["facing_deg"] < 95.0      # mean of ~0 (handshake) and ~180 (away)
     # frames before ``start`` are not counted
     assert E.closest_wrists(np.stack([meet]), a[:1], start=0)[0] < 0.1
