@@ -36,16 +36,15 @@ def main(argv=None) -> int:
     from eval import sweep
     from humanx_jax import skeleton as S
     from humanx_jax.checkpoint import default_planner_path
-    from humanx_jax.cli import _contact_guidance_arg
     from humanx_jax.data import noise
-    from humanx_jax.planner.checkpoint import contact_setting
+    from humanx_jax.config import add_contact_guidance_args, contact_setting
 
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--max-clips", type=int, default=32)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--noisy", action="store_true", help="plan from the noisy copy of the actor")
-    _contact_guidance_arg(p)
+    add_contact_guidance_args(p)
     p.add_argument("--json", default=None)
     a = p.parse_args(argv)
 

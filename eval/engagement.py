@@ -243,8 +243,7 @@ def markdown(result: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from humanx_jax.cli import _contact_guidance_arg
-    from humanx_jax.planner.checkpoint import contact_setting
+    from humanx_jax.config import add_contact_guidance_args, contact_setting
 
     p = argparse.ArgumentParser(prog="python -m eval.engagement", description=__doc__.split(
         "\n")[0])
@@ -260,7 +259,7 @@ def main(argv=None) -> int:
     p.add_argument("--noise-seed", type=int, default=0)
     p.add_argument("--synthetic-version", type=int, default=1)
     p.add_argument("--no-fid", action="store_true")
-    _contact_guidance_arg(p)
+    add_contact_guidance_args(p)
     p.add_argument("--json", default=None, help="write the result here")
     a = p.parse_args(argv)
     result = run(a.checkpoint, a.evaluator, a.n_clips, a.data_seed, a.frames, a.max_clips,

@@ -518,7 +518,7 @@ def markdown_table(result: dict) -> str:
 
 def cmd_eval(args):
     from humanx_jax.motion import atomic_write
-    from humanx_jax.planner.checkpoint import contact_setting
+    from humanx_jax.config import contact_setting
 
     def write_json(res):
         atomic_write(args.json, lambda tmp: Path(tmp).write_text(json.dumps(res, indent=1)))

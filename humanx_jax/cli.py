@@ -10,7 +10,7 @@ import argparse
 import importlib
 import sys
 
-from humanx_jax.config import DEFAULT_REPLAN_EVERY
+from humanx_jax.config import DEFAULT_REPLAN_EVERY, add_contact_guidance_args
 
 # The reactor bodies of --robot: the simulated person and humanx_jax.robot.ROBOTS (kept literal
 # here so that `humanx --help` imports nothing heavy).
@@ -190,24 +190,6 @@ def _add_train(sub):
     p.set_defaults(func=_lazy("train.campaign:cmd_train_campaign"))
 
 
-def _contact_guidance_arg(p):
-    """``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` (eval,
-    react, serve, eval.engagement): the planner's opt-in contact guidance
-    (``planner.checkpoint.contact_setting`` turns them into the loaders' argument)."""
-    p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
-                   metavar="STEP", help="the planner's interaction-field contact guidance step "
-                   "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's, off in "
-                   "the shipped planner; 0.08 brings hands together more often at some cost "
-                   "in foot skating, see README.md, 'The planner')")
-    p.add_argument("--contact-root", dest="contact_root", type=float, default=None,
-                   metavar="SCALE", help="the root velocity's share of the guidance step (default: "
-                   "the checkpoint's, 1: the reactor steps closer; 0: the root is held and only "
-                   "the arms reach, which keeps the feet planted)")
-    p.add_argument("--contact-iters", dest="contact_iters", type=int, default=None,
-                   metavar="N", help="gradient steps per guided prediction (default: the "
-                   "checkpoint's, 10; more reach further and cost planner time)")
-
-
 def _add_eval(sub):
     """``humanx eval``: evaluation and the results table."""
     p = sub.add_parser("eval", help="the built-in test split through the planner, paper metrics")
@@ -227,7 +209,7 @@ def _add_eval(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int,
                    default=DEFAULT_REPLAN_EVERY, help="physics row: frames between plans")
-    _contact_guidance_arg(p)
+    add_contact_guidance_args(p)
     _robot_args(p, "h1: also the kinematic row's reactions on the Unitree H1, physics and "
                    "interaction metrics on the robot (eval/robot.py)",
                 "adds a row simulated on MJX")
@@ -285,7 +267,7 @@ def _add_react(sub):
     p.add_argument("--tracker", default=None, help="tracker checkpoint (default: shipped)")
     p.add_argument("--replan-every", dest="replan_every", type=int, default=None,
                    help=f"physics: frames between plans (default {DEFAULT_REPLAN_EVERY})")
-    _contact_guidance_arg(p)
+    add_contact_guidance_args(p)
     p.add_argument("--calibration", default="auto",
                    help="floor and up of the capture: auto (estimated from it, default), off, "
                         "UX,UY,UZ,FLOOR or a JSON file (humanx_jax/live/PROTOCOL.md)")
@@ -312,7 +294,7 @@ def _add_serve(sub):
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--replan-every", type=int, default=DEFAULT_REPLAN_EVERY,
                    help="frames between plans")
-    _contact_guidance_arg(p)
+    add_contact_guidance_args(p)
     p.add_argument("--physics", dest="physics", action="store_true", default=None,
                    help="reactor from the MJX tracker (default: on when a tracker is present)")
     p.add_argument("--no-physics", dest="physics", action="store_false")

@@ -354,3 +354,34 @@ def to_dict(cfg) -> dict:
 
 def from_dict(values: dict) -> Config:
     return _build(Config, values, "dict")
+
+
+# ----------------------------------------------------------- command-line flags of the config
+
+def add_contact_guidance_args(p) -> None:
+    """``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` (eval,
+    react, serve, eval.engagement): the planner's opt-in contact guidance
+    (:func:`contact_setting` turns them into the planner loaders' argument). ``p``: an
+    ``argparse`` parser."""
+    p.add_argument("--contact-guidance", dest="contact_guidance", type=float, default=None,
+                   metavar="STEP", help="the planner's interaction-field contact guidance step "
+                   "(humanx_jax/planner/contact.py; 0: off; default: the checkpoint's, off in "
+                   "the shipped planner; 0.08 brings hands together more often at some cost "
+                   "in foot skating, see README.md, 'The planner')")
+    p.add_argument("--contact-root", dest="contact_root", type=float, default=None,
+                   metavar="SCALE", help="the root velocity's share of the guidance step (default: "
+                   "the checkpoint's, 1: the reactor steps closer; 0: the root is held and only "
+                   "the arms reach, which keeps the feet planted)")
+    p.add_argument("--contact-iters", dest="contact_iters", type=int, default=None,
+                   metavar="N", help="gradient steps per guided prediction (default: the "
+                   "checkpoint's, 10; more reach further and cost planner time)")
+
+
+def contact_setting(args) -> float | dict | None:
+    """The ``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` flags
+    (:func:`add_contact_guidance_args`) as the ``contact_guidance`` argument of
+    ``planner.checkpoint.load_planner``: None (none given: the checkpoint's), the step alone,
+    or a dict of what was given ({"guidance": STEP, "root": SCALE, "iters": N})."""
+    given = {k: getattr(args, f"contact_{k}", None) for k in ("guidance", "root", "iters")}
+    given = {k: v for k, v in given.items() if v is not None}
+    return given.get("guidance") if set(given) <= {"guidance"} else given

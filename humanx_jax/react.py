@@ -37,8 +37,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")   # before anything imports mujoco (of
 from humanx_jax.checkpoint import (ASSETS, DEFAULT_PLANNER, DEFAULT_TRACKER,  # noqa: F401
                                    TRACKER_ENV, default_planner_path, default_tracker_path,
                                    use_physics)
-from humanx_jax.config import DEFAULT_REPLAN_EVERY
-from humanx_jax.planner.checkpoint import contact_setting, load_online_planner  # noqa: F401
+from humanx_jax.config import DEFAULT_REPLAN_EVERY, contact_setting
+from humanx_jax.planner.checkpoint import load_online_planner  # noqa: F401
 
 
 def react_physics(actor, prompt, checkpoint=None, tracker=None, replan_every=DEFAULT_REPLAN_EVERY,

@@ -183,7 +183,7 @@ def test_react_and_serve_take_the_contact_guidance_flag(tmp_path):
         assert build_parser().parse_args(cmd + ["--contact-guidance", "0.08"]).contact_guidance \
             == 0.08
     # --contact-root: the root held (0) or a share of the step; with it the loaders get a dict
-    from humanx_jax.planner.checkpoint import contact_setting
+    from humanx_jax.config import contact_setting
 
     def setting(*flags):
         return contact_setting(build_parser().parse_args(["serve", *flags]))

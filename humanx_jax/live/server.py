@@ -320,7 +320,8 @@ def cmd_serve(args):
     from humanx_jax.live.loop import LoopConfig, single_threaded_kernels
 
     single_threaded_kernels()
-    from humanx_jax.planner.checkpoint import contact_setting, load_online_planner
+    from humanx_jax.config import contact_setting
+    from humanx_jax.planner.checkpoint import load_online_planner
 
     host = args.host
     if host not in ("127.0.0.1", "localhost", "::1") and not args.allow_remote:

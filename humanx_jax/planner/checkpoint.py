@@ -25,7 +25,7 @@ def load_planner(directory, step=None, use_ema: bool = True,
     the feature normalisation {"mean", "std"} (FEATURE_DIM,) float32; meta: its metadata.
     contact_guidance: None keeps the checkpoint's ``diffusion.contact_guidance``; a number sets
     it (``planner.contact``; 0 turns it off); a dict sets ``diffusion.contact_*`` fields by their
-    short names ({"guidance": 0.08, "root": 0.0}; see :func:`contact_setting`)."""
+    short names ({"guidance": 0.08, "root": 0.0}; see ``config.contact_setting``)."""
     from humanx_jax.config import from_dict
 
     meta = ckpt.read_meta(directory, step)
@@ -48,16 +48,6 @@ def load_planner(directory, step=None, use_ema: bool = True,
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     stats = {k: jnp.asarray(v, jnp.float32) for k, v in state["stats"].items()}
     return planner, params, stats, meta
-
-
-def contact_setting(args) -> float | dict | None:
-    """The ``--contact-guidance STEP``, ``--contact-root SCALE`` and ``--contact-iters N`` flags
-    (``cli``) as the ``contact_guidance`` argument of :func:`load_planner`: None (none given:
-    the checkpoint's), the step alone, or a dict of what was given ({"guidance": STEP,
-    "root": SCALE, "iters": N})."""
-    given = {k: getattr(args, f"contact_{k}", None) for k in ("guidance", "root", "iters")}
-    given = {k: v for k, v in given.items() if v is not None}
-    return given.get("guidance") if set(given) <= {"guidance"} else given
 
 
 def prompt_embedder(planner: Planner):
