@@ -20,17 +20,6 @@ import json
 import numpy as np
 
 
-def _pelvis_gap(x, actor):
-    """x, actor: (B, T, 22, 3) -> (B, T) horizontal pelvis distance."""
-    return np.linalg.norm(x[:, :, 0, :2] - actor[:, :, 0, :2], axis=-1)
-
-
-def _wrist_gap(x, actor):
-    """(B, T, 22, 3) pair -> (B, T) closest of the four wrist-to-wrist distances."""
-    return np.linalg.norm(x[:, :, [20, 21], None] - actor[:, :, None, [20, 21]],
-                          axis=-1).min((2, 3))
-
-
 def main(argv=None) -> int:
     from eval import engagement as E
     from eval import sweep
@@ -60,8 +49,8 @@ def main(argv=None) -> int:
     reactor, _ = sweep.batched_react(planner, params, stats, inp, text, has, seed=a.seed,
                                      warmup=warm)
     h = planner.h
-    pg, pr = _pelvis_gap(gt, actor)[:, h:], _pelvis_gap(reactor, actor)[:, h:]
-    wg, wr = _wrist_gap(gt, actor)[:, h:], _wrist_gap(reactor, actor)[:, h:]
+    pg, pr = E.pelvis_gaps(gt, actor, h), E.pelvis_gaps(reactor, actor, h)
+    wg, wr = E.wrist_gaps(gt, actor, h), E.wrist_gaps(reactor, actor, h)
     met = E.hands_meet(reactor, actor, h)
     rows = []
     for i, kind in enumerate(kinds):

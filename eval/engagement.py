@@ -62,11 +62,24 @@ def _heading_xy(j: np.ndarray) -> np.ndarray:
     return fwd / np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
 
 
+def pelvis_gaps(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
+    """Horizontal pelvis distance (m) of every frame from ``start`` on.
+    reactor, actor: (N, T, 22, 3) -> (N, T - start)."""
+    return np.linalg.norm(reactor[:, start:, 0, :2] - actor[:, start:, 0, :2], axis=-1)
+
+
+def wrist_gaps(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
+    """Closest of the four reactor-wrist to actor-wrist distances (m) of every frame from
+    ``start`` on. reactor, actor: (N, T, 22, 3) -> (N, T - start)."""
+    r = reactor[:, start:, list(_WRISTS)]
+    a = actor[:, start:, list(_WRISTS)]
+    return np.linalg.norm(r[:, :, :, None] - a[:, :, None, :], axis=-1).min((2, 3))
+
+
 def closest_approach(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
     """Closest horizontal pelvis distance (m) from frame ``start`` on.
     reactor, actor: (N, T, 22, 3) -> (N,)."""
-    d = np.linalg.norm(reactor[:, start:, 0, :2] - actor[:, start:, 0, :2], axis=-1)
-    return d.min(axis=1)
+    return pelvis_gaps(reactor, actor, start).min(axis=1)
 
 
 def facing_error(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
@@ -82,21 +95,15 @@ def facing_error(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.n
 def closest_wrists(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
     """Closest distance (m) between any reactor wrist and any actor wrist from frame ``start``
     on. reactor, actor: (N, T, 22, 3) -> (N,)."""
-    r = reactor[:, start:, list(_WRISTS)]
-    a = actor[:, start:, list(_WRISTS)]
-    d = np.linalg.norm(r[:, :, :, None] - a[:, :, None, :], axis=-1)   # (N, T, 2, 2)
-    return d.reshape(len(r), -1).min(axis=1)
+    return wrist_gaps(reactor, actor, start).min(axis=1)
 
 
 def hands_meet(reactor: np.ndarray, actor: np.ndarray, start: int = 0) -> np.ndarray:
     """Whether, in some frame from ``start`` on, a reactor wrist is within :data:`MEET` of an
     actor wrist while the pelvises are at least :data:`APART` apart.
     reactor, actor: (N, T, 22, 3) -> (N,) bool."""
-    r = reactor[:, start:, list(_WRISTS)]
-    a = actor[:, start:, list(_WRISTS)]
-    wrists = np.linalg.norm(r[:, :, :, None] - a[:, :, None, :], axis=-1).min((2, 3))  # (N, T)
-    pelvis = np.linalg.norm(reactor[:, start:, 0, :2] - actor[:, start:, 0, :2], axis=-1)
-    return np.any((wrists <= MEET) & (pelvis >= APART), axis=1)
+    apart = pelvis_gaps(reactor, actor, start) >= APART
+    return np.any((wrist_gaps(reactor, actor, start) <= MEET) & apart, axis=1)
 
 
 def engagement(reactor: np.ndarray, actor: np.ndarray, kinds, start: int = 0) -> dict:
