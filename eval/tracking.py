@@ -301,6 +301,8 @@ def main(argv=None) -> int:
     ap.add_argument("--max-frames", dest="max_frames", type=int, default=None)
     ap.add_argument("--test-clips", dest="test_clips", type=int, default=None)
     ap.add_argument("--json", default=None)
+    ap.add_argument("--sets", default=None,
+                    help="comma-separated evaluation sets to run (default: all of them)")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="change a run-time env setting of every tracker (e.g. ctrl_smoothing=0.5)")
     args = ap.parse_args(argv)
@@ -319,6 +321,13 @@ def main(argv=None) -> int:
         sets = robot_evaluation_sets(cfg, args.test_clips)
     else:
         sets = evaluation_sets(cfg, float(first.env_config.get("scale", 1.0)), args.test_clips)
+    if args.sets:
+        want = [x.strip() for x in args.sets.split(",") if x.strip()]
+        unknown = sorted(set(want) - set(sets))
+        if unknown:
+            raise SystemExit(f"eval.tracking: unknown set(s) {', '.join(unknown)}; this config "
+                             f"has {', '.join(sets)}")
+        sets = {k: v for k, v in sets.items() if k in want}
     print(f"evaluating {len(trackers)} tracker(s) on {', '.join(sets)} "
           f"(one compile per set and architecture)", flush=True)
     res = evaluate(trackers, sets, args.max_frames, progress=True, env_over=env_over)

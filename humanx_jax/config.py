@@ -40,7 +40,8 @@ class DataConfig:
     synthetic_n: int = 600       # clips generated for the built-in set
     synthetic_seed: int = 0
     # 1: the first built-in set (what the shipped checkpoints were trained and evaluated on);
-    # 2: lively people and locomotion-rich kinds (issue 25, data/synth_locomotion.py)
+    # 2: lively people and locomotion-rich kinds (issue 25, data/synth_locomotion.py);
+    # 3: version 1's kinds with reactors that more often walk up from farther off
     synthetic_version: int = 1
     cache_dir: str = "runs/data"
 

@@ -282,3 +282,31 @@ def test_write_dataset(tmp_path):
         np.testing.assert_array_equal(back.reactor.rotations, clip.reactor.rotations)
         assert abs(back.reactor.scale - clip.reactor.scale) < 1e-6
     assert not list((tmp_path / "set").rglob(".*"))   # no temporary files left behind
+
+
+def test_version_3_reactors_walk_up_from_farther_off():
+    """Set version 3: version 1's kinds, where a face-to-face clip most often opens with the
+    reactor walking up from 0.5-1.5 m farther off; the clips keep version 1's guarantees (hands
+    meet, the actor moves first, feet planted) and version 1 itself is unchanged."""
+    assert synth.dataset_kinds(3) == synth.KINDS
+    walked_v1, walked_v3, walks = [], [], 0
+    for i, kind in enumerate(sorted(synth.FACE_TO_FACE & set(synth.KINDS)) * 2):
+        seed = synth.clip_seed(3, i)
+        one, info1 = synth.generate_clip_info(kind, seed)
+        clip, info = synth.generate_clip_info(kind, seed, version=3)
+        walks += info["mode"] == "reactor_walks"
+        for c, i_, out in ((one, info1, walked_v1), (clip, info, walked_v3)):   # the reactor's
+            j = c.reactor.joints[:, 0, :2]                               # walk before contact
+            out.append(float(np.linalg.norm(j[i_["key_frame"]] - j[0])))
+        ja, jb = clip.actor.joints.astype(np.float64), clip.reactor.joints.astype(np.float64)
+        moved = [np.linalg.norm(j - j[:1], axis=-1).max(axis=1) > 0.06 for j in (ja, jb)]
+        assert np.argmax(moved[0]) < np.argmax(moved[1]), (kind, seed)
+        for j in (ja, jb):
+            assert synth.foot_skating_np(j, 30.0) * 1000.0 < 5.0, (kind, seed)
+        if kind in synth.HAND_CONTACT:
+            g = np.linalg.norm(ja[:, 20:22, None] - jb[:, None, 20:22], axis=-1).reshape(len(ja), 4)
+            assert g.min(axis=1)[info["contact"]].min() < synth.WRIST_CONTACT, (kind, seed)
+    assert walks >= len(walked_v3) // 5, walks
+    assert np.median(walked_v3) > np.median(walked_v1) + 0.3, (walked_v1, walked_v3)
+    with pytest.raises(ValueError, match="expected one of"):
+        synth.dataset_kinds(4)

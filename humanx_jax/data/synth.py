@@ -84,7 +84,8 @@ FACE_TO_FACE = synth_kinds.FACE_TO_FACE | synth_locomotion.FACE_TO_FACE
 MIN_PELVIS_DISTANCE = 0.3          # m, horizontal, every kind but hug
 MIN_PELVIS_DISTANCE_HUG = 0.2
 WRIST_CONTACT = 0.08               # m
-VERSIONS = (1, 2)                  # set versions: 1 the first set, 2 synth_locomotion's
+VERSIONS = (1, 2, 3)               # set versions: 1 the first set, 2 synth_locomotion's, 3 the
+                                   # first set's kinds with far-off reactors that walk up
 
 _MAX_ATTEMPTS = 12
 # {kind: kind function} for every kind of both versions.
@@ -186,7 +187,10 @@ def _kind_rng(kind: str, seed: int, attempt: int):
 def _build(kind: str, seed: int, attempt: int, version: int = 1):
     """One generation try: (scene, hand, [(joints, global rots, scale)] x2, texts, info, rng)."""
     rng = _kind_rng(kind, seed, attempt)
-    sc = _Scene(rng, kind) if version == 1 else synth_locomotion.LivelyScene(rng, kind)
+    if version == 2:
+        sc = synth_locomotion.LivelyScene(rng, kind)
+    else:   # 3: version 1's scene, its face-to-face openings drawn with far-off reactors
+        sc = _Scene(rng, kind, far_reactor=version == 3)
     hand = "left" if rng.random() < 0.3 else "right"
     world_yaw = rng.uniform(-np.pi, np.pi)
     world_off = rng.uniform(-2.0, 2.0, size=2)
@@ -226,7 +230,7 @@ def generate_clip_info(kind: str, seed: int, version: int = 1) -> tuple[Interact
     for attempt in range(_MAX_ATTEMPTS):
         sc, hand, people, texts, info, rng = _build(kind, seed, attempt, version)
         reason = _check(kind, people[0][0], people[1][0], info)
-        if reason is None and version != 1:
+        if reason is None and version == 2:
             reason = synth_locomotion.check(kind, people, info)
         if reason is None:
             break
@@ -264,7 +268,10 @@ def generate_dataset(n: int, seed: int = 0, version: int = 1, splits=None,
     """``n`` clips; clip i has kind ``KINDS[i % len(KINDS)]`` and seed ``clip_seed(seed, i)``,
     and is named ``"<i:05d>-<kind>-<clip seed>"`` (see :func:`kind_of`, :func:`split_of`).
     version 2 (config ``data.synthetic_version``): kinds from ``synth_locomotion.kind_cycle()``
-    made in its lively style; version 1 (the default) is the first set, unchanged.
+    made in its lively style; version 1 (the default) is the first set, unchanged; version 3:
+    version 1's kinds and scenes, but a face-to-face clip more often opens with the reactor
+    standing 0.5-1.5 m farther off and walking up to the actor (``synth_body._face_prelude``'s
+    ``reactor_walks``), so that a planner sees contact reached from a distance.
     splits: e.g. ``("test",)``: only the clips of those splits, the others not generated at all
     (a clip's split follows from its seed alone, so the kept clips are the ones the whole set
     holds); limit: stop after that many kept clips."""
@@ -403,4 +410,4 @@ def _version(version) -> int:
 
 def dataset_kinds(version: int = 1) -> tuple[str, ...]:
     """The kinds of a dataset's clips in order (clip i: ``[i % len]``) for a set version."""
-    return KINDS if _version(version) == 1 else synth_locomotion.kind_cycle()
+    return synth_locomotion.kind_cycle() if _version(version) == 2 else KINDS

@@ -490,9 +490,10 @@ def _support_path(t, center, yaw, steps):
 class _Scene:
     """Per-clip random state shared by the kind functions: scales, delay, gaits, feet."""
 
-    def __init__(self, rng, kind):
+    def __init__(self, rng, kind, far_reactor: bool = False):
         self.rng = rng
         self.kind = kind
+        self.far_reactor = far_reactor     # set version 3: _face_prelude's reactor_walks opening
         self.heights = rng.uniform(*HEIGHT_RANGE, size=2)
         self.sa, self.sr = (float(h / _REST_HEIGHT) for h in self.heights)
         self.sm = 0.5 * (self.sa + self.sr)
@@ -522,10 +523,24 @@ def _face_prelude(sc: _Scene, D: float, max_time: float = 2.5):
     """Feet for a face-to-face interaction: the actor ends at (0, 0) facing +X, the reactor at
     (D, 0) facing -X. Randomly they already stand there, the actor walks in from some direction
     (the reactor turns to face), both walk towards each other, or the reactor first faces away
-    and turns round as the actor comes. Returns (feet_a, feet_r, t_ready, mode)."""
+    and turns round as the actor comes; in set version 3 (``sc.far_reactor``) also, and most
+    often, the actor steps up while the reactor walks over from 0.5-1.5 m farther off. Returns (feet_a, feet_r, t_ready, mode)."""
     rng = sc.rng
-    mode = rng.choice(["static", "actor_walks", "both_walk", "reactor_turns"],
-                      p=[0.3, 0.35, 0.15, 0.2])
+    if getattr(sc, "far_reactor", False):   # set version 3 (a LivelyScene has no such field)
+        mode = rng.choice(["static", "actor_walks", "both_walk", "reactor_turns", "reactor_walks"],
+                          p=[0.15, 0.2, 0.15, 0.1, 0.4])
+    else:
+        mode = rng.choice(["static", "actor_walks", "both_walk", "reactor_turns"],
+                          p=[0.3, 0.35, 0.15, 0.2])
+    if mode == "reactor_walks":   # the actor steps up; the reactor walks over from farther off
+        a = min(sc.u(0.5, 1.5), max_time * sc.gait_r.step_len / (sc.gait_r.swing + sc.gait_r.ds)
+                - 0.2)
+        fa = sc.feet("a", (-sc.u(0.2, 0.4), sc.u(-0.1, 0.1)), sc.u(-0.08, 0.08))
+        fr = sc.feet("r", (D + a, sc.u(-0.3, 0.3)), np.pi + sc.u(-0.2, 0.2))
+        t = sc.u(0.1, 0.4)
+        ta = fa.walk_to(t, (0.0, 0.0), 0.0, sc.gait_a)
+        tr = fr.walk_to(t + sc.delay, (D, 0.0), np.pi, sc.gait_r, face="travel")
+        return fa, fr, max(ta, tr, 0.4), mode
     if mode == "static":
         fa = sc.feet("a", (0.0, 0.0), sc.u(-0.08, 0.08))
         fr = sc.feet("r", (D, 0.0), np.pi + sc.u(-0.08, 0.08))
