@@ -78,6 +78,25 @@ def test_train_checkpoint_resume_and_errors(tmp_path, data_dir):
     assert meta["config"]["representation"]["warmup_distance"] == pytest.approx(1.044, abs=1e-3)
     assert S.warmup_distance(planner.cfg) == pytest.approx(np.hypot(1.0, 0.3), abs=1e-3)
 
+    # Fine-tuning from an export: its (EMA) weights and stats, a fresh optimizer and step count.
+    from train.planner import export_planner
+
+    export_planner(out / "checkpoints", tmp_path / "export")
+    s3 = train_planner(_cfg(tmp_path, 3), tmp_path / "tuned", data_dir, progress=False,
+                       init_from=tmp_path / "export")
+    assert s3["step"] == 3 and s3["finished"]
+    _, p0, st0, _ = load_planner(tmp_path / "export")
+    _, p3, st3, _ = load_planner(tmp_path / "tuned" / "checkpoints")
+    np.testing.assert_array_equal(np.asarray(st3["mean"]), np.asarray(st0["mean"]))
+    import jax
+
+    moved = [float(np.abs(np.asarray(a, np.float32) - np.asarray(b, np.float32)).max())
+             for a, b in zip(jax.tree_util.tree_leaves(p0), jax.tree_util.tree_leaves(p3))]
+    assert 0.0 < max(moved) < 1.0, max(moved)     # started from the export, then trained
+    with pytest.raises(ckpt.CheckpointError, match="another denoiser"):
+        train_planner(_cfg(tmp_path, 3, ["denoiser.hidden=48"]), tmp_path / "tuned2", data_dir,
+                      progress=False, init_from=tmp_path / "export")
+
     # A corrupt checkpoint folder gives CheckpointError, not a traceback from deep inside Orbax.
     bad = tmp_path / "bad"
     (bad / "3").mkdir(parents=True)

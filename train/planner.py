@@ -458,9 +458,27 @@ def export_planner(src_dir, dst_dir, dtype=jnp.bfloat16):
 # ----------------------------------------------------------------------------- the loop
 
 
+def init_weights(src_dir, cfg: Config, params):
+    """(params, stats) of the planner checkpoint or export ``src_dir`` (its EMA weights, cast to
+    the dtypes of ``params``, the fresh parameters of ``cfg``'s planner), for fine-tuning; a
+    clear error when it was trained with another denoiser config."""
+    state, meta, _ = ckpt.restore(src_dir)
+    if meta.get("kind") != "planner":
+        raise ckpt.CheckpointError(f"{src_dir}: not a planner checkpoint (kind={meta.get('kind')})")
+    if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
+        raise ckpt.CheckpointError(f"{src_dir}: trained with another denoiser config "
+                                   f"({meta.get('config', {}).get('denoiser')}) than this one")
+    ema = jax.tree_util.tree_map(lambda x, like: jnp.asarray(x, like.dtype), state["ema"], params)
+    stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
+    return ema, stats
+
+
 def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False,
-                  max_seconds: float | None = None, progress: bool = True) -> dict:
-    """Run (or continue) scheduled training. Returns a summary dict (last metrics, step, paths)."""
+                  max_seconds: float | None = None, progress: bool = True,
+                  init_from=None) -> dict:
+    """Run (or continue) scheduled training. Returns a summary dict (last metrics, step, paths).
+    init_from: a planner checkpoint or export to start from (fine-tuning; fresh optimizer and
+    step count; its normalisation stats are kept); ignored when resuming."""
     tc = cfg.planner_train
     out = Path(out_dir or tc.out_dir)
     ckpt_dir = out / "checkpoints"
@@ -507,6 +525,10 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
         if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
             raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint was trained with another "
                                        f"denoiser config: {meta.get('config', {}).get('denoiser')}")
+    elif init_from is not None:
+        params, stats = init_weights(init_from, cfg, params)
+        train_state = dict(train_state, params=params, ema=params)
+        print(f"fine-tuning from {init_from} (fresh optimizer)", flush=True)
     else:
         stats = {k_: jnp.asarray(v) for k_, v in compute_stats(planner, data).items()}
 
@@ -664,7 +686,7 @@ def plot_curves(metrics_path, png_path):
 def cmd_train_planner(args):
     cfg = load_config(args.config, args.set)
     summary = train_planner(cfg, out_dir=args.out, data_dir=args.data, resume=args.resume,
-                            max_seconds=args.max_seconds)
+                            max_seconds=args.max_seconds, init_from=args.init_from)
     m = summary["metrics"]
     print(f"iteration {summary['step']}/{summary['total']} in {summary['seconds']:.0f} s; "
           + ", ".join(f"{k}={v:.4g}" for k, v in sorted(m.items()) if not math.isnan(v)))
