@@ -47,3 +47,10 @@ def test_shipped_tracker_is_the_default_and_tracks(shipped):
     assert tracker.env_config["ctrl_smoothing"] == 0.5
     sk = breakdown(roll["sim"][4:], roll["sim_quats"][4:], roll["ref"][4:], roll["valid"][4:])
     assert sk["contact_pairs"] > 100 and sk["skating"] < 1.0, sk
+    # and it runs its physics at 240 Hz (8 substeps; trained at 120 Hz): a planted foot's slide
+    # was most of the physics row's skating (benchmarks/NOTES.md, "Session 33"). The four test
+    # clips above, walking and turning: 1.79 mm/frame at 240 Hz, 3.93 at 120 Hz (measured at
+    # release); bound 2.5
+    assert tracker.env_config["substeps"] == 8
+    walk = breakdown(roll["sim"][:4], roll["sim_quats"][:4], roll["ref"][:4], roll["valid"][:4])
+    assert walk["contact_pairs"] > 500 and walk["skating"] < 2.5, walk
