@@ -189,7 +189,7 @@ def main(argv=None) -> int:
     policies = {"policy": tracker}
     if args.zero_policy:
         policies["PD only"] = ZeroPolicy(tracker)
-    variants = {"as trained": {}}
+    variants = {"its own settings": {}}
     for item in args.set:
         variants[item] = {k: _value(v) for k, _, v in (kv.partition("=") for kv in
                                                          item.split(","))}
