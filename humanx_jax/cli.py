@@ -138,7 +138,8 @@ def _add_train(sub):
     p.add_argument("--data", default=None, help="dataset folder written by `humanx data synth`")
     p.add_argument("--init-from", dest="init_from", default=None,
                    help="fine-tune: start from a planner checkpoint's (EMA) weights and "
-                        "normalisation stats, with a fresh optimizer (e.g. humanx_jax/assets/planner)")
+                        "normalisation stats, with a fresh optimizer "
+                        "(e.g. humanx_jax/assets/planner)")
     p.set_defaults(func=_lazy("train.planner:cmd_train_planner"))
     p = tsub.add_parser("distill", help="distil a planner checkpoint into a one/few-step "
                         "sampler (progressive distillation, guidance folded in)")

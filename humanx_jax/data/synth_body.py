@@ -524,7 +524,8 @@ def _face_prelude(sc: _Scene, D: float, max_time: float = 2.5):
     (D, 0) facing -X. Randomly they already stand there, the actor walks in from some direction
     (the reactor turns to face), both walk towards each other, or the reactor first faces away
     and turns round as the actor comes; in set version 3 (``sc.far_reactor``) also, and most
-    often, the actor steps up while the reactor walks over from 0.5-1.5 m farther off. Returns (feet_a, feet_r, t_ready, mode)."""
+    often, the actor steps up while the reactor walks over from 0.5-1.5 m farther off.
+    Returns (feet_a, feet_r, t_ready, mode)."""
     rng = sc.rng
     if getattr(sc, "far_reactor", False):   # set version 3 (a LivelyScene has no such field)
         mode = rng.choice(["static", "actor_walks", "both_walk", "reactor_turns", "reactor_walks"],
