@@ -195,7 +195,7 @@ def test_version_1_is_unchanged():
         assert abs(np.abs(c.reactor.joints.astype(np.float64)).sum() - sr) < 0.05
     assert synth.dataset_kinds(1) == synth.KINDS
     with pytest.raises(ValueError, match="version"):
-        synth.dataset_kinds(3)
+        synth.dataset_kinds(4)
 
 
 def test_version_2_cycle_and_names():
