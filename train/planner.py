@@ -458,6 +458,14 @@ def export_planner(src_dir, dst_dir, dtype=jnp.bfloat16):
 # ----------------------------------------------------------------------------- the loop
 
 
+def check_denoiser(src_dir, meta: dict, cfg: Config) -> None:
+    """A clear error when the checkpoint in ``src_dir`` (its ``meta``) was trained with another
+    denoiser config than ``cfg``'s (its weights would not fit)."""
+    if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
+        raise ckpt.CheckpointError(f"{src_dir}: checkpoint was trained with another denoiser "
+                                   f"config: {meta.get('config', {}).get('denoiser')}")
+
+
 def init_weights(src_dir, cfg: Config, params):
     """(params, stats) of the planner checkpoint or export ``src_dir`` (its EMA weights, cast to
     the dtypes of ``params``, the fresh parameters of ``cfg``'s planner), for fine-tuning; a
@@ -465,9 +473,7 @@ def init_weights(src_dir, cfg: Config, params):
     state, meta, _ = ckpt.restore(src_dir)
     if meta.get("kind") != "planner":
         raise ckpt.CheckpointError(f"{src_dir}: not a planner checkpoint (kind={meta.get('kind')})")
-    if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
-        raise ckpt.CheckpointError(f"{src_dir}: trained with another denoiser config "
-                                   f"({meta.get('config', {}).get('denoiser')}) than this one")
+    check_denoiser(src_dir, meta, cfg)
     ema = jax.tree_util.tree_map(lambda x, like: jnp.asarray(x, like.dtype), state["ema"], params)
     stats = {k_: jnp.asarray(v) for k_, v in state["stats"].items()}
     return ema, stats
@@ -522,9 +528,7 @@ def train_planner(cfg: Config, out_dir=None, data_dir=None, resume: bool = False
                    "step": jnp.int32(0)}
     if resume and ckpt.latest_step(ckpt_dir) is not None:
         train_state, rng, stats, meta = restore_train_state(ckpt_dir, train_state, rng)
-        if meta.get("config", {}).get("denoiser") != to_dict(cfg)["denoiser"]:
-            raise ckpt.CheckpointError(f"{ckpt_dir}: checkpoint was trained with another "
-                                       f"denoiser config: {meta.get('config', {}).get('denoiser')}")
+        check_denoiser(ckpt_dir, meta, cfg)
     elif init_from is not None:
         params, stats = init_weights(init_from, cfg, params)
         train_state = dict(train_state, params=params, ema=params)

@@ -527,7 +527,7 @@ def _face_prelude(sc: _Scene, D: float, max_time: float = 2.5):
     often, the actor steps up while the reactor walks over from 0.5-1.5 m farther off.
     Returns (feet_a, feet_r, t_ready, mode)."""
     rng = sc.rng
-    if getattr(sc, "far_reactor", False):   # set version 3 (a LivelyScene has no such field)
+    if sc.far_reactor:   # set version 3
         mode = rng.choice(["static", "actor_walks", "both_walk", "reactor_turns", "reactor_walks"],
                           p=[0.15, 0.2, 0.15, 0.1, 0.4])
     else:
