@@ -56,7 +56,7 @@ def _env_and_readers(lib, cfg):
 
 def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed: int = 0,
                 mismatch: bool = False, runner=None, return_runner: bool = False,
-                assist: float = 0.0):
+                assist: float = 0.0, starts: int = 1, start_stride: int = 15):
     """Roll the tracker out on every clip of ``lib`` from frame 0.
 
     tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips; the SMPL
@@ -73,6 +73,13 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     settings with another tracker of the same architecture (returns ``(rollout, runner)``).
     assist: the training-only pelvis assist (``EnvConfig.root_assist``) to roll out under (0,
     the default: none; the training campaign measures success against the assist level).
+    starts / start_stride: roll each clip out ``starts`` times, from frames 0, start_stride,
+    2 * start_stride, ... (each start at most ``length - 30``, and at most the clip's last frame)
+    for up to T frames from its start: a success rate over C * starts rollouts, steadier than
+    one rollout per clip, whose fall is a threshold on a chaotic simulation. The rollouts are
+    clip-major (rollout ``c * starts + k`` is clip c from its k-th start); every returned array's
+    leading C becomes C * starts, and ``starts`` (C * starts,) holds each rollout's first frame.
+    The default (1) is the evaluation rule: every clip once, from frame 0.
     """
     from envs import tracking as TR
 
@@ -86,24 +93,36 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
         raise ValueError(f"track_clips: a tracker for observations of "
                          f"{tracker.meta['obs_size']} floats on a library whose env has "
                          f"{env.observation_size} ({'H1' if robot else 'SMPL humanoid'})")
+    S = int(starts)
+    if S < 1 or int(start_stride) < 1:
+        raise ValueError(f"track_clips: starts {starts} and start_stride {start_stride} must be "
+                         f">= 1")
     lengths = np.asarray(lib.lengths)
-    T = int(lengths.max()) if max_frames is None else int(min(lengths.max(), max_frames))
-    C = lib.num_clips
-    clips = jnp.arange(C, dtype=jnp.int32)
+    # rollout c * S + k: clip c from frame min(k * stride, length - 30, length - 1), clamped at 0
+    first = np.clip(np.minimum(np.arange(S)[None] * int(start_stride),
+                               np.minimum(lengths[:, None] - 30, lengths[:, None] - 1)),
+                    0, None).reshape(-1)
+    clip_of = np.repeat(np.arange(lib.num_clips), S)
+    span = lengths[clip_of] - first                                   # frames from each start
+    T = int(span.max()) if max_frames is None else int(min(span.max(), max_frames))
+    C = clip_of.size
+    clips, t0 = jnp.asarray(clip_of, jnp.int32), jnp.asarray(first, jnp.int32)
+    ends = jnp.asarray(lengths[clip_of], jnp.int32)
 
     def run(params, key):
         keys = jax.random.split(key, C)
-        s0 = jax.vmap(env.reset_to)(keys, clips, jnp.zeros(C, jnp.int32))
-        refs = jax.vmap(ref_of, (0, None))
-        actors = jax.vmap(actor_of, (0, None))
+        s0 = jax.vmap(env.reset_to)(keys, clips, t0)
+        refs = jax.vmap(ref_of)
+        actors = jax.vmap(actor_of)
 
-        def body(carry, t):
+        def body(carry, i):
             s, alive = carry
             a = tracker.act(params, s.obs)
             s = jax.vmap(env.step)(s, a)
             kin = jax.vmap(kin_of)(s.pipeline_state)
             fail = s.metrics["fail"] > 0
-            inside = t < lib.lengths
+            t = t0 + i
+            inside = t < ends
             valid = alive & inside & ~fail
             return (s, alive & ~(fail & inside)), (kin.joints, kin.quats, refs(clips, t),
                                                    actors(clips, t), valid)
@@ -112,17 +131,20 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
         (_, alive), (sim, quats, ref, actor, valid) = jax.lax.scan(
             body, (s0, jnp.ones(C, bool)), jnp.arange(1, T, dtype=jnp.int32))
         cat = lambda x0, x: jnp.concatenate([x0[None], x], 0).swapaxes(0, 1)  # noqa: E731
-        return (cat(kin0.joints, sim), cat(kin0.quats, quats), cat(refs(clips, 0), ref),
-                cat(actors(clips, 0), actor), cat(jnp.ones(C, bool), valid), ~alive)
+        return (cat(kin0.joints, sim), cat(kin0.quats, quats), cat(refs(clips, t0), ref),
+                cat(actors(clips, t0), actor), cat(jnp.ones(C, bool), valid), ~alive)
 
     runner = runner or jax.jit(run)
     sim, quats, ref, actor, valid, failed = jax.device_get(
         runner(tracker.params, jax.random.PRNGKey(seed)))
+    names = list(lib.names)
+    if names and S > 1:
+        names = [f"{names[c]}@{f}" for c, f in zip(clip_of, first)]
     out = dict(sim=np.asarray(sim), sim_quats=np.asarray(quats), ref=np.asarray(ref),
                actor=np.asarray(actor),
-               valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(lengths, T),
-               present=np.asarray(lib.present), names=list(lib.names),
-               body="h1" if robot else "smpl")
+               valid=np.asarray(valid), failed=np.asarray(failed), lengths=np.minimum(span, T),
+               present=np.asarray(lib.present)[clip_of], names=names, starts=first,
+               clip=clip_of, body="h1" if robot else "smpl")
     return (out, runner) if return_runner else out
 
 
@@ -153,6 +175,15 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
                mpjpe_g=mean(ok, "mpjpe_g"), mpjpe_l=mean(ok, "mpjpe_l"),
                accel=mean(ok, "accel"), vel=mean(ok, "vel"),
                mpjpe_g_all=mean(per, "mpjpe_g"), mpjpe_l_all=mean(per, "mpjpe_l"), per_clip=per)
+    clip = np.asarray(roll.get("clip", np.arange(C)))
+    if np.unique(clip).size < C:   # several starts per clip (track_clips' ``starts``)
+        held = np.array([r["success"] for r in per])
+        first = np.array([np.flatnonzero(clip == c)[0] for c in np.unique(clip)])  # frame 0
+        out.update(rollouts=C, clips=int(np.unique(clip).size),
+                   starts_per_clip=int(C // np.unique(clip).size),
+                   success_from_frame0=float(held[first].mean()),
+                   clips_held_every_start=float(np.mean([held[clip == c].all()
+                                                         for c in np.unique(clip)])))
     if roll.get("body") == "h1":
         # issue 28's bar: tracked to the end with a mean keypoint error of at most 8 cm. No
         # IV here: the capsule bodies are the SMPL skeleton's (the robot's is eval/robot.py's)
@@ -245,16 +276,21 @@ def summary_line(name: str, set_name: str, r: dict) -> str:
             f"{r['mpjpe_g_all']:.1f})  " + (
                 f"within 80 mm {r['success_within_80mm']:.3f}  " if "success_within_80mm" in r
                 else f"IV {r.get('iv_cm3', float('nan')):.1f} cm3  ")
-            + f"[{r['clips']} clips, {r['seconds']} s]")
+            + (f"from frame 0 {r['success_from_frame0']:.3f}, every start "
+               f"{r['clips_held_every_start']:.3f}  [{r['clips']} clips x "
+               f"{r['starts_per_clip']} starts" if "rollouts" in r else f"[{r['clips']} clips")
+            + f", {r['seconds']} s]")
 
 
 def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every: int = 5,
-             progress: bool = False, env_over: dict | None = None) -> dict:
+             progress: bool = False, env_over: dict | None = None, starts: int = 1,
+             start_stride: int = 15) -> dict:
     """tracking_metrics of each named tracker on each named set of :func:`evaluation_sets`.
     Trackers of one architecture and env config share a compile per set (the reward, the only
     place the actor-aware flag acts, is not used here). progress: print each result as it is
     done (a whole evaluation takes minutes on a CPU). env_over: EnvConfig fields changed for
-    every tracker (e.g. ``{"ctrl_smoothing": 0.5}``; run-time settings only)."""
+    every tracker (e.g. ``{"ctrl_smoothing": 0.5}``; run-time settings only). starts /
+    start_stride: :func:`track_clips`' several starts per clip (1: the evaluation rule)."""
     from envs import tracking as TR
 
     res = {name: {} for name in trackers}
@@ -267,7 +303,8 @@ def evaluate(trackers: dict, sets: dict, max_frames: int | None = None, iv_every
             t0 = time.time()
             roll, runners[key] = track_clips(tracker, lib, ecfg, max_frames,
                                              mismatch=bool(opts.get("mismatch")),
-                                             runner=runners.get(key), return_runner=True)
+                                             runner=runners.get(key), return_runner=True,
+                                             starts=starts, start_stride=start_stride)
             res[name][set_name] = dict(tracking_metrics(roll, iv_every),
                                        seconds=round(time.time() - t0, 1))
             if progress:
@@ -305,6 +342,11 @@ def main(argv=None) -> int:
                     help="comma-separated evaluation sets to run (default: all of them)")
     ap.add_argument("--env", action="append", default=[], metavar="KEY=VALUE",
                     help="change a run-time env setting of every tracker (e.g. ctrl_smoothing=0.5)")
+    ap.add_argument("--starts", type=int, default=1,
+                    help="roll each clip out from this many start frames (default 1: frame 0, "
+                         "the evaluation rule); more give a steadier success rate")
+    ap.add_argument("--start-stride", dest="start_stride", type=int, default=15,
+                    help="frames between the starts (default 15)")
     args = ap.parse_args(argv)
     env_over = {k: yaml.safe_load(v) for k, _, v in (e.partition("=") for e in args.env)}
     trackers = {}
@@ -330,7 +372,8 @@ def main(argv=None) -> int:
         sets = {k: v for k, v in sets.items() if k in want}
     print(f"evaluating {len(trackers)} tracker(s) on {', '.join(sets)} "
           f"(one compile per set and architecture)", flush=True)
-    res = evaluate(trackers, sets, args.max_frames, progress=True, env_over=env_over)
+    res = evaluate(trackers, sets, args.max_frames, progress=True, env_over=env_over,
+                   starts=args.starts, start_stride=args.start_stride)
     for name, tr in trackers.items():
         res[name]["tracker"] = dict(env_steps=tr.meta.get("env_steps"),
                                     actor_aware=tr.env_config.get("actor_aware"))

@@ -198,6 +198,32 @@ def test_track_clips_standing_reference(small_tracker):
     assert m["success_rate"] == 1.0 and m["mpjpe_g"] < 60.0, m
 
 
+def test_track_clips_several_starts(small_tracker):
+    """starts=2: each clip rolled out from frame 0 and from a later frame (clamped to 30 frames
+    before the clip's end); the frame-0 rollouts are the default rollout's, and the metrics
+    count rollouts and clips apart."""
+    from envs import motion_lib as ML
+    from eval.tracking import track_clips, tracking_metrics
+
+    lib = ML.concatenate([ML.from_motions([ML.standing_motion(40)]),
+                          ML.from_motions([ML.standing_motion(35)])])
+    one = track_clips(small_tracker, lib)
+    roll = track_clips(small_tracker, lib, starts=2, start_stride=8)
+    assert list(roll["starts"]) == [0, 8, 0, 5] and list(roll["clip"]) == [0, 0, 1, 1]
+    assert list(roll["lengths"]) == [40, 32, 35, 30] and roll["sim"].shape == (4, 40, 22, 3)
+    assert roll["names"][1].endswith("@8")
+    for k in (0, 2):   # the frame-0 rollouts are the evaluation rule's
+        np.testing.assert_allclose(roll["sim"][k, :35], one["sim"][k // 2, :35], atol=1e-5)
+    np.testing.assert_allclose(roll["ref"][1, :32], lib.joints[8:40], atol=1e-6)
+    assert roll["valid"][1, 32:].sum() == 0 and roll["valid"][3, 30:].sum() == 0
+    m = tracking_metrics(roll)
+    assert m["rollouts"] == 4 and m["clips"] == 2 and m["starts_per_clip"] == 2
+    assert m["success_rate"] == 1.0 and m["success_from_frame0"] == 1.0, m
+    assert m["clips_held_every_start"] == 1.0
+    with pytest.raises(ValueError, match="starts"):
+        track_clips(small_tracker, lib, starts=0)
+
+
 def test_normal_policy_starts_as_pd_with_the_given_std():
     """The "normal" distribution's mean head starts at zero (mean action 0 = PD on the
     reference) and its std at init_noise_std; the deterministic action is 0 for any input."""
