@@ -152,7 +152,10 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
     """PHC-style numbers from :func:`track_clips`'s output (see module docstring). On an H1
     rollout (``roll["body"] == "h1"``) the errors are over the 13 keypoints, there is no IV, and
     ``success_within_80mm`` is the share of clips tracked to their end with a mean keypoint
-    error of at most 80 mm (issue 28's bar)."""
+    error of at most 80 mm (issue 28's bar). A rollout of several starts per clip
+    (``track_clips(..., starts=N)``) is counted per rollout (``success_rate``, the MPJPEs), with
+    ``rollouts``, ``clips`` (distinct), ``starts_per_clip``, ``success_from_frame0`` (the
+    evaluation rule's share) and ``clips_held_every_start`` beside it."""
     sim, ref, valid = roll["sim"], roll["ref"], roll["valid"]
     C = sim.shape[0]
     per = []
