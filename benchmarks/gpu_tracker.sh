@@ -11,6 +11,9 @@
 #   bash benchmarks/gpu_tracker.sh setup                       # install only (before runs in parallel)
 #   bash benchmarks/gpu_tracker.sh campaign RUN [flags]        # chunks of `humanx train campaign`
 #     (stopped after $CAMPAIGN_TIMEOUT s, default 590, so that its files still come back)
+# A chunk saves a checkpoint only at the end of an epoch (tracker.epoch_steps env steps): at 8
+# substeps 2M steps took > 300 s beside another run (session 34), so give such a chunk >= 480 s
+# or --set tracker.epoch_steps=1000000, or it brings nothing back.
 # Two trainings on one GPU, so that one's compile overlaps the other's (not yet tried on a GPU):
 # run `setup`, then each `train` with XLA_PYTHON_CLIENT_MEM_FRACTION=0.45, one in the background.
 # A training chunk resumes RUN when it holds checkpoints, and writes RUN back as $OUT/RUN.tar
