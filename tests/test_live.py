@@ -475,8 +475,10 @@ def test_two_clients_at_once_and_live_prompt(server, actor_clip):
         assert r.frames[-1]["prompt"] == "two people shake hands"
     assert ra.frames[-1]["stats"]["source"]["accepted"] == 60
     # both got the same broadcast: over the frames both were reading (each stops reading at
-    # its own time, so the counts differ on a loaded machine), the same frame numbers
-    na, nb = ([f["n"] for f in r.frames] for r in (ra, rb))
+    # its own time, so the counts differ on a loaded machine), the same frame numbers. Frames
+    # sent before the first actor frame is stepped carry no actor and repeat n (a loaded CI
+    # machine can deliver one or two of them to the first client): only stepped frames count
+    na, nb = ([f["n"] for f in r.frames if f["actor"] is not None] for r in (ra, rb))
     assert na == sorted(set(na)) and nb == sorted(set(nb))
     lo, hi = max(na[0], nb[0]), min(na[-1], nb[-1])
     assert hi - lo >= 50, (na[0], na[-1], nb[0], nb[-1])
