@@ -57,7 +57,7 @@ def _env_and_readers(lib, cfg):
 def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed: int = 0,
                 mismatch: bool = False, runner=None, return_runner: bool = False,
                 assist: float = 0.0, starts: int = 1, start_stride: int = 15):
-    """Roll the tracker out on every clip of ``lib`` from frame 0.
+    """Roll the tracker out on every clip of ``lib`` from frame 0 (and later frames: ``starts``).
 
     tracker: humanx_jax.policy.Tracker; lib: envs.motion_lib.MotionLib (C clips; the SMPL
     humanoid) or envs.h1_tracking.RobotMotionLib (retargeted clips; an H1 tracker, whose K = 13
@@ -78,7 +78,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     for up to T frames from its start: a success rate over C * starts rollouts, steadier than
     one rollout per clip, whose fall is a threshold on a chaotic simulation. The rollouts are
     clip-major (rollout ``c * starts + k`` is clip c from its k-th start); every returned array's
-    leading C becomes C * starts, and ``starts`` (C * starts,) holds each rollout's first frame.
+    leading C becomes C * starts; ``starts`` (C * starts,) holds each rollout's first frame and
+    ``clip`` (C * starts,) its clip.
     The default (1) is the evaluation rule: every clip once, from frame 0.
     """
     from envs import tracking as TR
