@@ -74,7 +74,7 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
     assist: the training-only pelvis assist (``EnvConfig.root_assist``) to roll out under (0,
     the default: none; the training campaign measures success against the assist level).
     starts / start_stride: roll each clip out ``starts`` times, from frames 0, start_stride,
-    2 * start_stride, ... (each start at most ``length - 30``, and at most the clip's last frame)
+    2 * start_stride, ... (each start at most ``length - 30``, and at least 0)
     for up to T frames from its start: a success rate over C * starts rollouts, steadier than
     one rollout per clip, whose fall is a threshold on a chaotic simulation. The rollouts are
     clip-major (rollout ``c * starts + k`` is clip c from its k-th start); every returned array's
@@ -99,9 +99,8 @@ def track_clips(tracker, lib, env_cfg=None, max_frames: int | None = None, seed:
         raise ValueError(f"track_clips: starts {starts} and start_stride {start_stride} must be "
                          f">= 1")
     lengths = np.asarray(lib.lengths)
-    # rollout c * S + k: clip c from frame min(k * stride, length - 30, length - 1), clamped at 0
-    first = np.clip(np.minimum(np.arange(S)[None] * int(start_stride),
-                               np.minimum(lengths[:, None] - 30, lengths[:, None] - 1)),
+    # rollout c * S + k: clip c from frame min(k * stride, length - 30), clamped at 0
+    first = np.clip(np.minimum(np.arange(S)[None] * int(start_stride), lengths[:, None] - 30),
                     0, None).reshape(-1)
     clip_of = np.repeat(np.arange(lib.num_clips), S)
     span = lengths[clip_of] - first                                   # frames from each start
@@ -182,12 +181,10 @@ def tracking_metrics(roll: dict, iv_every: int = 5) -> dict:
     clip = np.asarray(roll.get("clip", np.arange(C)))
     if np.unique(clip).size < C:   # several starts per clip (track_clips' ``starts``)
         held = np.array([r["success"] for r in per])
-        first = np.array([np.flatnonzero(clip == c)[0] for c in np.unique(clip)])  # frame 0
-        out.update(rollouts=C, clips=int(np.unique(clip).size),
-                   starts_per_clip=int(C // np.unique(clip).size),
+        ids, first = np.unique(clip, return_index=True)   # each clip's first rollout: frame 0
+        out.update(rollouts=C, clips=int(ids.size), starts_per_clip=int(C // ids.size),
                    success_from_frame0=float(held[first].mean()),
-                   clips_held_every_start=float(np.mean([held[clip == c].all()
-                                                         for c in np.unique(clip)])))
+                   clips_held_every_start=float(np.mean([held[clip == c].all() for c in ids])))
     if roll.get("body") == "h1":
         # issue 28's bar: tracked to the end with a mean keypoint error of at most 8 cm. No
         # IV here: the capsule bodies are the SMPL skeleton's (the robot's is eval/robot.py's)
